@@ -4,6 +4,8 @@
 //! and the fully connected layers flatten in NHWC order so that weights need
 //! no reordering on export.
 
+pub mod conv;
+
 use candle_core::{DType, Device, Module, ModuleT, Result, Tensor, Var};
 use candle_nn::{BatchNorm, BatchNormConfig, VarBuilder, VarMap};
 use orbpose_core::model::{Arch, Fused, Op};
@@ -194,15 +196,17 @@ impl FloatNet {
             let out = match (l.op, params) {
                 (Op::Conv2d { kernel, stride, dilation, fused, .. }, FloatLayer::Conv { weight, bias, bn }) => {
                     let pad = usize::from(dilation) * (usize::from(kernel) - 1) / 2;
-                    let mut y =
-                        add_channel_bias(&x.conv2d(weight, pad, usize::from(stride), usize::from(dilation), 1)?, bias)?;
+                    let mut y = add_channel_bias(
+                        &conv::conv2d(&x, weight, pad, usize::from(stride), usize::from(dilation))?,
+                        bias,
+                    )?;
                     if let Some(bn) = bn {
                         y = bn.forward_t(&y, train)?;
                     }
                     relu_if(y, fused)?
                 }
                 (Op::TransposeConv2d { stride, fused, .. }, FloatLayer::TransposeConv { weight, bias, bn }) => {
-                    let mut y = add_channel_bias(&x.conv_transpose2d(weight, 0, 0, usize::from(stride), 1)?, bias)?;
+                    let mut y = add_channel_bias(&conv::conv_transpose2d(&x, weight, usize::from(stride))?, bias)?;
                     if let Some(bn) = bn {
                         y = bn.forward_t(&y, train)?;
                     }

@@ -95,7 +95,7 @@ pub fn ssim(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
     let sum: f64 = g.iter().sum();
     let window: Vec<f32> = (0..size * size).map(|k| (g[k / size] * g[k % size] / (sum * sum)) as f32).collect();
     let w = Tensor::from_vec(window, (1, 1, size, size), x.device())?;
-    let blur = |t: &Tensor| t.conv2d(&w, 5, 1, 1, 1);
+    let blur = |t: &Tensor| crate::float::conv::conv2d(t, &w, 5, 1, 1);
     let (mx, my) = (blur(x)?, blur(y)?);
     let sxx = (blur(&(x * x)?)? - (&mx * &mx)?)?;
     let syy = (blur(&(y * y)?)? - (&my * &my)?)?;
@@ -246,23 +246,49 @@ pub fn train_fusion(arch: &Arch, data: &Dataset, opts: &TrainOptions) -> Result<
 /// The fused RGB image of every pair: the float fusion network's V,
 /// rounded to 8 bits and recombined with the visible H and S by the core.
 pub fn fused_images(fusion: &FloatNet, data: &Dataset) -> Result<Vec<Vec<u8>>> {
-    let device = Device::Cpu;
-    let (h, w) = (data.height, data.width);
     let mut out = Vec::with_capacity(data.samples.len());
     for chunk in data.samples.chunks(16) {
-        let pair: Vec<u8> = chunk.iter().flat_map(data::Sample::fusion_input).collect();
-        let x = centred(&pair, chunk.len(), h, w, 2, &device)?;
-        let acts = c(fusion.forward(&x, false))?;
-        let fused = &acts.tensors[usize::from(fusion.arch().outputs()[0])];
-        for (k, s) in chunk.iter().enumerate() {
-            let f = c(crate::parity::nhwc_item(fused, k))?;
-            let v: Vec<u8> = f.iter().map(|x| (x * 255.0).round().clamp(0.0, 255.0) as u8).collect();
-            let mut rgb = s.visible.clone();
-            color::replace_value(&mut rgb, &v).map_err(|e| e.to_string())?;
-            out.push(rgb);
-        }
+        let pairs: Vec<(&[u8], &[u8])> = chunk.iter().map(|s| (&s.visible[..], &s.infrared[..])).collect();
+        out.extend(fuse(fusion, &pairs, data.height, data.width)?.into_iter().map(|(_, rgb)| rgb));
     }
     Ok(out)
+}
+
+/// Runs the float fusion network on `(visible RGB888, IR)` pairs of
+/// `h × w` as one batch: per pair the fused V (the network's output rounded
+/// to 8 bits) and the fused RGB image (that V with the visible H and S,
+/// recombined by the core's integer HSV, as on board).
+pub fn fuse(fusion: &FloatNet, pairs: &[(&[u8], &[u8])], h: usize, w: usize) -> Result<Vec<(Vec<u8>, Vec<u8>)>> {
+    let device = Device::Cpu;
+    let mut input = Vec::with_capacity(pairs.len() * h * w * 2);
+    for (visible, infrared) in pairs {
+        let mut v = vec![0u8; h * w];
+        color::rgb_to_value(visible, &mut v).map_err(|e| e.to_string())?;
+        input.extend(v.iter().zip(infrared.iter()).flat_map(|(&v, &ir)| [v, ir]));
+    }
+    let x = centred(&input, pairs.len(), h, w, 2, &device)?;
+    let acts = c(fusion.forward(&x, false))?;
+    let fused = &acts.tensors[usize::from(fusion.arch().outputs()[0])];
+    let mut out = Vec::with_capacity(pairs.len());
+    for (k, (visible, _)) in pairs.iter().enumerate() {
+        let f = c(crate::parity::nhwc_item(fused, k))?;
+        let v: Vec<u8> = f.iter().map(|x| (x * 255.0).round().clamp(0.0, 255.0) as u8).collect();
+        let mut rgb = visible.to_vec();
+        color::replace_value(&mut rgb, &v).map_err(|e| e.to_string())?;
+        out.push((v, rgb));
+    }
+    Ok(out)
+}
+
+/// The orientation grid of a pose network: `M` bins an axis over the
+/// paper's ±45° when its orientation head is `M³` wide.
+pub fn orientation_grid(arch: &Arch) -> Result<OrientationGrid> {
+    let bins = arch.shape(arch.outputs()[ORIENTATION_OUTPUT]).c;
+    let m = (1..=16).find(|m| m * m * m == bins).ok_or("orientation head is not M^3 wide")?;
+    Ok(OrientationGrid::uniform(
+        orientation::BinGrid::new(m, orientation::BinGrid::VIPE.lo(), orientation::BinGrid::VIPE.hi())
+            .map_err(|e| e.to_string())?,
+    ))
 }
 
 /// Regression targets and soft labels of a pair.
@@ -285,12 +311,8 @@ pub fn train_pose(
     let device = Device::Cpu;
     let (net, varmap, losses) = start(arch, opts, &device)?;
     let (h, w) = (data.height, data.width);
-    let bins = arch.shape(arch.outputs()[ORIENTATION_OUTPUT]).c;
-    let m = (1..=16).find(|m| m * m * m == bins).ok_or("orientation head is not M^3 wide")?;
-    let grid = OrientationGrid::uniform(
-        orientation::BinGrid::new(m, orientation::BinGrid::VIPE.lo(), orientation::BinGrid::VIPE.hi())
-            .map_err(|e| e.to_string())?,
-    );
+    let grid = orientation_grid(arch)?;
+    let bins = grid.num_points();
     let labels: Vec<([f32; 3], Vec<f32>)> =
         data.samples.iter().map(|s| targets(s, &grid, Smoothing::VIPE)).collect::<Result<_>>()?;
     let net_ref = &net;
