@@ -13,6 +13,8 @@
 //! - [`inspect`]: what a blob holds and costs;
 //! - [`train`]: the paper's two training stages on rendered data;
 //! - [`eval`]: the paper's pose and image-fusion metrics;
+//! - [`plots`]: error histograms, polar angle views, image grids and pose
+//!   overlays, as PNG;
 //! - [`samples`]: the committed sample pairs, built in;
 //! - [`conformance`]: the core's kernels against TFLite reference vectors;
 //! - [`commands`]: the CLI subcommands over all of these.
@@ -23,6 +25,7 @@ pub mod eval;
 pub mod float;
 pub mod inspect;
 pub mod parity;
+pub mod plots;
 pub mod quantize;
 pub mod render;
 pub mod samples;

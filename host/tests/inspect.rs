@@ -181,3 +181,70 @@ fn run_reports_bad_input_in_one_line() {
         assert!(err.starts_with("orbpose run: ") && err.contains(expect), "{err}");
     }
 }
+
+/// Width and height of a PNG file.
+fn png_size(path: &Path) -> (u32, u32) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).expect("PNG written")));
+    let reader = decoder.read_info().expect("a PNG");
+    (reader.info().width, reader.info().height)
+}
+
+#[test]
+fn eval_plots_and_run_overlay_write_pictures() {
+    let s = samples();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("eval-plots");
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut args = vec!["eval".to_string(), "--data".into(), s.to_str().unwrap().into()];
+    args.extend(["--plots".to_string(), dir.to_str().unwrap().into()]);
+    args.extend(blob_args());
+    let (ok, _, err) = orbpose(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{err}");
+    for name in ["errors.png", "polar.png", "fusion-grid.png", "overlay-00.png", "overlay-03.png"] {
+        let (w, h) = png_size(&dir.join(name));
+        assert!(w >= 160 && h >= 128, "{name}: {w}x{h}");
+        assert!(err.contains(name), "eval does not say it wrote {name}: {err}");
+    }
+
+    // The overlay is drawn on the visible image at its own size, and differs
+    // from it.
+    let (vis, ir) = (s.join("visible/000005.png"), s.join("infrared/000005.png"));
+    let out = dir.join("run-overlay.png");
+    let mut args = vec!["run".to_string(), "--visible".into(), vis.to_str().unwrap().into()];
+    args.extend(["--infrared".to_string(), ir.to_str().unwrap().into()]);
+    args.extend(["--overlay".to_string(), out.to_str().unwrap().into()]);
+    args.extend(blob_args());
+    let (ok, _, err) = orbpose(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{err}");
+    assert_eq!(png_size(&out), png_size(&vis));
+    assert_ne!(std::fs::read(&out).unwrap(), std::fs::read(&vis).unwrap());
+}
+
+#[test]
+fn pipeline_options_are_checked() {
+    let s = samples();
+    let data = ["--data".to_string(), s.to_str().unwrap().into()];
+    // The float pipeline needs its checkpoints, and says which.
+    let mut args = vec!["eval".to_string()];
+    args.extend(data.clone());
+    args.extend(["--precision".to_string(), "float".into()]);
+    let (ok, _, err) = orbpose(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!ok && err.contains("--fusion-checkpoint"), "{err}");
+    // An unknown input kind is refused by the parser.
+    let mut args = vec!["eval".to_string()];
+    args.extend(data.clone());
+    args.extend(["--input".to_string(), "radar".into()]);
+    let (ok, _, err) = orbpose(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!ok && err.contains("radar"), "{err}");
+    // A single-sensor input runs the pose network alone and reports it (the
+    // shipped pose blob was trained on fused images, so only the plumbing is
+    // checked here, not the accuracy).
+    let mut args = vec!["eval".to_string()];
+    args.extend(data);
+    args.extend(["--input".to_string(), "infrared".into(), "--json".into()]);
+    args.extend(blob_args());
+    let (ok, out, err) = orbpose(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{err}");
+    let report: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    assert_eq!(report["input"], "infrared");
+    assert!(report["fusion"].is_null(), "no fusion metrics without a fusion network: {report}");
+}

@@ -6,8 +6,9 @@ use std::path::PathBuf;
 use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 use serde_json::{Value, json};
 
-use super::run::{Blobs, Estimator};
 use crate::eval::metrics::{FusionMetrics, GreyImage, PoseMetrics, PoseSample};
+use crate::eval::pipeline::{Pipeline, PipelineArgs};
+use crate::plots;
 use crate::samples;
 use crate::train::data::{Dataset, Sample};
 
@@ -23,30 +24,53 @@ pub struct EvalArgs {
     /// Only the first N pairs.
     #[arg(long)]
     pub limit: Option<usize>,
-    /// Blobs.
+    /// Write pictures into DIR: per-axis error histograms, predicted vs true
+    /// angles, visible / IR / fused images and pose overlays.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// The networks.
     #[command(flatten)]
-    pub blobs: Blobs,
+    pub pipeline: PipelineArgs,
 }
 
 /// Options of `orbpose demo`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DemoArgs {
-    /// Blobs.
+    /// The networks.
     #[command(flatten)]
-    pub blobs: Blobs,
+    pub pipeline: PipelineArgs,
 }
 
-/// Pose and fusion metrics of the int8 pipeline on `data`, plus each pair's
-/// estimate.
-pub fn evaluate(data: &Dataset, blobs: &Blobs) -> Result<(Value, Vec<PoseSample>), String> {
-    let est = Estimator::new(blobs)?;
+/// Pairs whose images an evaluation keeps for pictures.
+pub const KEPT_IMAGES: usize = 6;
+
+/// What [`evaluate`] measured.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// The `orbpose eval --json` report.
+    pub report: Value,
+    /// Each pair's truth and estimate.
+    pub samples: Vec<PoseSample>,
+    /// The pose network's input image (RGB888) of the first
+    /// [`KEPT_IMAGES`] pairs.
+    pub inputs: Vec<Vec<u8>>,
+}
+
+/// Pose (and, with fusion, fused-image) metrics of `pipeline` on `data`.
+pub fn evaluate(data: &Dataset, pipeline: &Pipeline) -> Result<Evaluation, String> {
     let mut samples = Vec::with_capacity(data.samples.len());
+    let mut inputs = Vec::new();
     let mut fusion = [0f64; 5];
+    let mut fused_pairs = 0usize;
     let pairs = data.samples.iter().map(|s| (s.visible.clone(), s.infrared.clone()));
     let mut fusion_error = None;
-    est.each(pairs, |k, e, fused| {
+    pipeline.each(pairs, |k, e, input, fused| {
         let s: &Sample = &data.samples[k];
         samples.push(PoseSample { truth: s.truth, estimate: e.pose });
+        if k < KEPT_IMAGES {
+            inputs.push(input.to_vec());
+        }
+        let Some(fused) = fused else { return };
         let v = s.value();
         let img = |p| GreyImage::new(p, GRID_WIDTH, GRID_HEIGHT);
         match (img(&v), img(&s.infrared), img(fused)) {
@@ -55,6 +79,7 @@ pub fn evaluate(data: &Dataset, blobs: &Blobs) -> Result<(Value, Vec<PoseSample>
                     for (acc, x) in fusion.iter_mut().zip([m.en, m.sd, m.ag, m.sf, m.qabf]) {
                         *acc += x;
                     }
+                    fused_pairs += 1;
                 }
                 Err(e) => fusion_error = Some(e.to_string()),
             },
@@ -65,32 +90,57 @@ pub fn evaluate(data: &Dataset, blobs: &Blobs) -> Result<(Value, Vec<PoseSample>
         return Err(format!("fusion metrics: {e}"));
     }
     let metrics = PoseMetrics::new(&samples).map_err(|e| e.to_string())?;
-    let n = samples.len() as f64;
     let mut report = metrics.to_json();
-    report["precision"] = json!("int8");
-    report["input"] = json!("fused");
-    report["fusion"] = json!({ "en": fusion[0] / n, "sd": fusion[1] / n, "ag": fusion[2] / n, "sf": fusion[3] / n, "qabf": fusion[4] / n });
-    Ok((report, samples))
+    report["precision"] = json!(pipeline.precision().name());
+    report["input"] = json!(pipeline.input().name());
+    if fused_pairs > 0 {
+        let n = fused_pairs as f64;
+        report["fusion"] = json!({ "en": fusion[0] / n, "sd": fusion[1] / n, "ag": fusion[2] / n, "sf": fusion[3] / n, "qabf": fusion[4] / n });
+    }
+    Ok(Evaluation { report, samples, inputs })
 }
 
 fn summary(report: &Value) -> String {
     format!(
-        "{} pairs: E_pos {:.1} mm, E_ori {:.2}°, ESA score {:.4} (int8, fused input)",
+        "{} pairs: E_pos {:.1} mm, E_ori {:.2}°, ESA score {:.4} ({}, {} input)",
         report["pairs"],
         report["e_pos_mm"].as_f64().unwrap_or(f64::NAN),
         report["e_ori_deg"].as_f64().unwrap_or(f64::NAN),
-        report["esa_score"].as_f64().unwrap_or(f64::NAN)
+        report["esa_score"].as_f64().unwrap_or(f64::NAN),
+        report["precision"].as_str().unwrap_or("?"),
+        report["input"].as_str().unwrap_or("?"),
     )
 }
 
 /// Runs `orbpose eval`.
 pub fn run(a: &EvalArgs) -> Result<(), String> {
     let data = Dataset::load(&a.data, GRID_WIDTH, GRID_HEIGHT, a.limit)?;
-    let (report, _) = evaluate(&data, &a.blobs)?;
+    let pipeline = a.pipeline.build()?;
+    let eval = evaluate(&data, &pipeline)?;
+    if let Some(dir) = &a.plots {
+        write_plots(dir, &data, &eval)?;
+    }
     if a.json {
-        println!("{report}");
+        println!("{}", eval.report);
     } else {
-        println!("{}", summary(&report));
+        println!("{}", summary(&eval.report));
+    }
+    Ok(())
+}
+
+/// The pictures of an evaluation, into `dir`.
+fn write_plots(dir: &std::path::Path, data: &Dataset, eval: &Evaluation) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let metrics = PoseMetrics::new(&eval.samples).map_err(|e| e.to_string())?;
+    let rows: Vec<plots::FusionRow<'_>> = data
+        .samples
+        .iter()
+        .zip(&eval.inputs)
+        .map(|(s, input)| plots::FusionRow { visible: &s.visible, infrared: &s.infrared, fused: input })
+        .collect();
+    let written = plots::write_eval_plots(dir, &metrics, &eval.samples, &rows, GRID_WIDTH as u32, GRID_HEIGHT as u32)?;
+    for p in written {
+        eprintln!("wrote {}", p.display());
     }
     Ok(())
 }
@@ -98,7 +148,7 @@ pub fn run(a: &EvalArgs) -> Result<(), String> {
 /// Runs `orbpose demo`: the shipped weights on the shipped sample pairs.
 pub fn demo(a: &DemoArgs) -> Result<(), String> {
     let data = samples::dataset()?;
-    let (report, pairs) = evaluate(&data, &a.blobs)?;
+    let Evaluation { report, samples: pairs, .. } = evaluate(&data, &a.pipeline.build()?)?;
     println!("pair  truth x y z (mm) / rx ry rz (deg)            estimate                                      error");
     for (k, p) in pairs.iter().enumerate() {
         let f = |pose: &orbpose_core::pose::Pose| {

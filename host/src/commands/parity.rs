@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use candle_core::Device;
 
 use super::quantize::calibration_pixels;
+use crate::eval::pipeline::Input;
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::parity::{self, AlignedBlob, psnr_db, softmax, total_variation};
@@ -29,6 +30,9 @@ pub struct ParityArgs {
     /// The fusion checkpoint that makes a pose network's inputs.
     #[arg(long)]
     pub fusion: Option<PathBuf>,
+    /// What the pose network was trained on.
+    #[arg(long, value_enum, default_value_t)]
+    pub input: Input,
     /// Pairs.
     #[arg(long, default_value_t = 4)]
     pub pairs: usize,
@@ -40,7 +44,7 @@ pub fn run(a: &ParityArgs) -> Result<(), String> {
     let (net, _) = FloatNet::load(arch, &a.checkpoint, &Device::Cpu)
         .map_err(|e| format!("cannot load {}: {e}", a.checkpoint.display()))?;
     let blob = AlignedBlob::new(&std::fs::read(&a.blob).map_err(|e| format!("cannot read {}: {e}", a.blob.display()))?);
-    let pixels = calibration_pixels(arch, &a.data, a.pairs, a.fusion.as_deref())?;
+    let pixels = calibration_pixels(arch, &a.data, a.pairs, a.input, a.fusion.as_deref())?;
     let s = arch.shape(arch.input());
     let n = pixels.len() / (s.h * s.w * s.c);
     let cmp = parity::compare(&net, blob.bytes(), &pixels, n)?;

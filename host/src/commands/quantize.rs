@@ -7,6 +7,7 @@ use candle_core::Device;
 use orbpose_core::model::Arch;
 use orbpose_core::model::vipe::{FUSION, GRID_HEIGHT, GRID_WIDTH};
 
+use crate::eval::pipeline::Input;
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::quantize::{Calibration, IMAGE_INPUT, RangeMethod, SeededExport, export, export_seeded};
@@ -31,9 +32,12 @@ pub struct QuantizeArgs {
     #[arg(long)]
     pub calibration: Option<PathBuf>,
     /// The fusion checkpoint whose fused images calibrate a pose network
-    /// (omit for a pose network trained without fusion).
+    /// (for `--input fused`).
     #[arg(long)]
     pub fusion: Option<PathBuf>,
+    /// What the pose network was trained on (`orbpose train --input`).
+    #[arg(long, value_enum, default_value_t)]
+    pub input: Input,
     /// Calibration images.
     #[arg(long, default_value_t = 8)]
     pub images: usize,
@@ -46,20 +50,32 @@ pub struct QuantizeArgs {
 }
 
 /// Inputs of `arch` from the first `n` pairs of a rendered folder, as 8-bit
-/// NHWC: (V, IR) for the fusion network; fused RGB (with a fusion
-/// checkpoint) or the visible image for a pose network.
-pub fn calibration_pixels(arch: &Arch, dir: &Path, n: usize, fusion: Option<&Path>) -> Result<Vec<u8>, String> {
+/// NHWC: (V, IR) for the fusion network; for a pose network the fused RGB
+/// (`input` fused, with the fusion checkpoint) or the visible or IR image.
+pub fn calibration_pixels(
+    arch: &Arch,
+    dir: &Path,
+    n: usize,
+    input: Input,
+    fusion: Option<&Path>,
+) -> Result<Vec<u8>, String> {
     let data = Dataset::load(dir, GRID_WIDTH, GRID_HEIGHT, Some(n))?;
     let channels = arch.shape(arch.input()).c;
     Ok(match channels {
         2 => data.samples.iter().flat_map(crate::train::data::Sample::fusion_input).collect(),
-        3 => match fusion {
-            Some(path) => {
+        3 => match (input, fusion) {
+            (Input::Fused, Some(path)) => {
                 let (net, _) = FloatNet::load(&FUSION, path, &Device::Cpu)
                     .map_err(|e| format!("cannot load fusion checkpoint {}: {e}", path.display()))?;
                 train::fused_images(&net, &data)?.concat()
             }
-            None => data.samples.iter().flat_map(|s| s.visible.clone()).collect(),
+            (Input::Fused, None) => return Err("a pose network on fused input needs --fusion CHECKPOINT".into()),
+            (single, _) => data
+                .samples
+                .iter()
+                .filter_map(|s| single.single_sensor_image(&s.visible, &s.infrared))
+                .flatten()
+                .collect(),
         },
         c => return Err(format!("no calibration images for a {c}-channel input")),
     })
@@ -78,14 +94,17 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let dir = a.calibration.as_deref().ok_or("--checkpoint needs --calibration DIR")?;
             let (net, _) = FloatNet::load(arch, ckpt, &Device::Cpu)
                 .map_err(|e| format!("cannot load checkpoint {}: {e}", ckpt.display()))?;
-            let pixels = calibration_pixels(arch, dir, a.images, a.fusion.as_deref())?;
+            let pixels = calibration_pixels(arch, dir, a.images, a.input, a.fusion.as_deref())?;
             let s = arch.shape(arch.input());
             let n = pixels.len() / (s.h * s.w * s.c);
             let x =
                 crate::parity::images_to_nchw(&pixels, n, s.h, s.w, s.c, &Device::Cpu).map_err(|e| e.to_string())?;
             let calib = Calibration::measure(&net, &[x], method).map_err(|e| e.to_string())?;
             let blob = export(&net, &calib, IMAGE_INPUT).map_err(|e| e.to_string())?;
-            (blob, serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.fusion }))
+            (
+                blob,
+                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.fusion, "input": a.input.name() }),
+            )
         }
         (None, Some(seed)) => {
             let opts = SeededExport { seed, images: a.images, method, ..SeededExport::default() };

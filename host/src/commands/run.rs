@@ -1,27 +1,16 @@
-//! `orbpose run` and `orbpose demo`: the int8 pipeline of the core on
-//! registered visible + IR pairs, on the host.
+//! `orbpose run`: the pose of a user's registered visible + IR pair, by the
+//! int8 core (or the float checkpoints), on the host.
 
 use std::path::{Path, PathBuf};
 
 use orbpose_core::ir;
-use orbpose_core::model::pipeline::{PoseEstimate, PoseScaling, Vipe, Workspace};
-use orbpose_core::model::vipe::{self, FUSION, GRID_HEIGHT, GRID_WIDTH, POSE};
-use orbpose_core::orientation::OrientationGrid;
+use orbpose_core::model::pipeline::PoseEstimate;
+use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 use serde_json::{Value, json};
 
-use crate::parity::AlignedBlob;
+use crate::eval::pipeline::PipelineArgs;
+use crate::plots;
 use crate::render::{Grey16Image, RgbImage};
-
-/// The blobs to run: files given on the command line, or the shipped ones.
-#[derive(Debug, Clone, clap::Args)]
-pub struct Blobs {
-    /// Fusion blob (default: the shipped `vipe-fusion.blob`).
-    #[arg(long)]
-    pub fusion_blob: Option<PathBuf>,
-    /// Pose blob (default: the shipped `vipe-pose.blob`).
-    #[arg(long)]
-    pub pose_blob: Option<PathBuf>,
-}
 
 /// Options of `orbpose run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -36,20 +25,12 @@ pub struct RunArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
-    /// Blobs.
+    /// Write the input with the estimated pose's axes drawn on it (PNG).
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+    /// The networks.
     #[command(flatten)]
-    pub blobs: Blobs,
-}
-
-fn blob_bytes(path: Option<&Path>, shipped: &str) -> Result<AlignedBlob, String> {
-    match path {
-        Some(p) => {
-            std::fs::read(p).map(|b| AlignedBlob::new(&b)).map_err(|e| format!("cannot read {}: {e}", p.display()))
-        }
-        None => orbpose_weights::find(shipped)
-            .map(|e| AlignedBlob::new(e.bytes))
-            .ok_or_else(|| format!("no shipped `{shipped}`: pass --fusion-blob/--pose-blob")),
-    }
+    pub pipeline: PipelineArgs,
 }
 
 /// A visible + IR pair at the network grid: RGB888 and 8-bit IR.
@@ -100,48 +81,6 @@ pub fn load_pair(visible: &Path, infrared: &Path) -> Result<(Vec<u8>, Vec<u8>), 
     Ok((vis.data, ir))
 }
 
-/// The validated pipeline and its buffers.
-pub struct Estimator {
-    fusion: AlignedBlob,
-    pose: AlignedBlob,
-}
-
-impl Estimator {
-    /// Loads the blobs.
-    pub fn new(blobs: &Blobs) -> Result<Self, String> {
-        Ok(Self {
-            fusion: blob_bytes(blobs.fusion_blob.as_deref(), "vipe-fusion.blob")?,
-            pose: blob_bytes(blobs.pose_blob.as_deref(), "vipe-pose.blob")?,
-        })
-    }
-
-    /// Runs the int8 pipeline on pairs; `f(k, estimate, fused V)` per pair.
-    pub fn each(
-        &self,
-        pairs: impl IntoIterator<Item = (Vec<u8>, Vec<u8>)>,
-        mut f: impl FnMut(usize, PoseEstimate, &[u8]),
-    ) -> Result<(), String> {
-        let mut arena = vec![0i8; vipe::PIPELINE_ARENA];
-        let vipe = Vipe::new(
-            Some((&FUSION, self.fusion.bytes())),
-            (&POSE, self.pose.bytes()),
-            OrientationGrid::VIPE,
-            PoseScaling::DEFAULT,
-            &mut arena,
-        )
-        .map_err(|e| format!("weights refused: {e}"))?;
-        let n = GRID_WIDTH * GRID_HEIGHT;
-        let (mut v, mut rgb, mut scratch) = (vec![0u8; n], vec![0u8; 3 * n], vec![0f32; 4096]);
-        let mut ws =
-            Workspace { arena: &mut arena, fused_value: &mut v, fused_rgb: &mut rgb, orientation: &mut scratch };
-        for (k, (visible, infrared)) in pairs.into_iter().enumerate() {
-            let estimate = vipe.estimate(&visible, &infrared, &mut ws).map_err(|e| format!("pair {k}: {e}"))?;
-            f(k, estimate, ws.fused_value);
-        }
-        Ok(())
-    }
-}
-
 /// A pose estimate as JSON (millimetres, degrees).
 #[must_use]
 pub fn estimate_json(e: &PoseEstimate) -> Value {
@@ -157,22 +96,33 @@ pub fn estimate_json(e: &PoseEstimate) -> Value {
 /// Runs `orbpose run`.
 pub fn run(a: &RunArgs) -> Result<(), String> {
     let pair = load_pair(&a.visible, &a.infrared)?;
-    let est = Estimator::new(&a.blobs)?;
-    est.each([pair], |_, e, _| {
-        let j = estimate_json(&e);
-        if a.json {
-            println!("{j}");
-        } else {
-            println!(
-                "x {:.1} mm, y {:.1} mm, z {:.1} mm; rx {:.2}°, ry {:.2}°, rz {:.2}°; confidence {:.3}",
-                j["x_mm"].as_f64().unwrap_or(f64::NAN),
-                j["y_mm"].as_f64().unwrap_or(f64::NAN),
-                j["z_mm"].as_f64().unwrap_or(f64::NAN),
-                j["rx_deg"].as_f64().unwrap_or(f64::NAN),
-                j["ry_deg"].as_f64().unwrap_or(f64::NAN),
-                j["rz_deg"].as_f64().unwrap_or(f64::NAN),
-                e.confidence
-            );
-        }
-    })
+    let pipeline = a.pipeline.build()?;
+    let mut estimate = None;
+    pipeline.each([pair], |_, e, _, _| estimate = Some(e))?;
+    let e = estimate.ok_or("no estimate")?;
+    let j = estimate_json(&e);
+    if a.json {
+        println!("{j}");
+    } else {
+        println!(
+            "x {:.1} mm, y {:.1} mm, z {:.1} mm; rx {:.2}°, ry {:.2}°, rz {:.2}°; confidence {:.3} ({}, {} input)",
+            j["x_mm"].as_f64().unwrap_or(f64::NAN),
+            j["y_mm"].as_f64().unwrap_or(f64::NAN),
+            j["z_mm"].as_f64().unwrap_or(f64::NAN),
+            j["rx_deg"].as_f64().unwrap_or(f64::NAN),
+            j["ry_deg"].as_f64().unwrap_or(f64::NAN),
+            j["rz_deg"].as_f64().unwrap_or(f64::NAN),
+            e.confidence,
+            pipeline.precision().name(),
+            pipeline.input().name(),
+        );
+    }
+    if let Some(out) = &a.overlay {
+        // Drawn on the visible image as given, at its own resolution.
+        let bytes = std::fs::read(&a.visible).map_err(|err| format!("cannot read {}: {err}", a.visible.display()))?;
+        let vis = RgbImage::from_png(&bytes).map_err(|err| format!("{}: {err}", a.visible.display()))?;
+        let drawn = plots::overlay_pose(&vis.data, vis.width, vis.height, &e.pose, None, plots::AXIS_LEN_M)?;
+        plots::write_rgb_png(&drawn, vis.width, vis.height, out)?;
+    }
+    Ok(())
 }

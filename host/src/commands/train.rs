@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use candle_core::Device;
 use orbpose_core::model::vipe::{FUSION, GRID_HEIGHT, GRID_WIDTH};
 
+use crate::eval::pipeline::Input;
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::train::{self, TrainOptions, data::Dataset};
@@ -12,8 +13,8 @@ use crate::train::{self, TrainOptions, data::Dataset};
 /// Options of `orbpose train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
-    /// `fusion` (self-supervised) or `pose` (needs `--fusion`, or
-    /// `--no-fusion` for the ablation).
+    /// `fusion` (self-supervised) or `pose` (needs `--fusion`, unless
+    /// `--input` is visible or infrared).
     #[arg(long)]
     pub stage: String,
     /// Rendered training folder (labels.csv, visible/, infrared/).
@@ -25,9 +26,11 @@ pub struct TrainArgs {
     /// The trained fusion checkpoint (pose stage).
     #[arg(long)]
     pub fusion: Option<PathBuf>,
-    /// Train the pose network on the visible image (no fusion).
-    #[arg(long)]
-    pub no_fusion: bool,
+    /// What the pose network learns from: the fused image, or the visible
+    /// or IR image alone (the paper's input comparison and no-fusion
+    /// ablation).
+    #[arg(long, value_enum, default_value_t)]
+    pub input: Input,
     /// Checkpoint to write (`.safetensors`, sidecar `.json`).
     #[arg(long)]
     pub out: PathBuf,
@@ -79,14 +82,17 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     let report = if fusion_stage {
         train::train_fusion(arch, &data, &opts)?.1
     } else {
-        let inputs = match (&a.fusion, a.no_fusion) {
-            (_, true) => data.samples.iter().map(|s| s.visible.clone()).collect(),
-            (Some(path), false) => {
+        let single = |s: &train::data::Sample| a.input.single_sensor_image(&s.visible, &s.infrared);
+        let inputs = match (&a.fusion, a.input) {
+            (_, Input::Visible | Input::Infrared) => data.samples.iter().filter_map(single).collect(),
+            (Some(path), Input::Fused) => {
                 let (fusion, _) = FloatNet::load(&FUSION, path, &Device::Cpu)
                     .map_err(|e| format!("cannot load fusion checkpoint {}: {e}", path.display()))?;
                 train::fused_images(&fusion, &data)?
             }
-            (None, false) => return Err("the pose stage needs --fusion CHECKPOINT (or --no-fusion)".into()),
+            (None, Input::Fused) => {
+                return Err("the pose stage needs --fusion CHECKPOINT (or --input visible|infrared)".into());
+            }
         };
         train::train_pose(arch, &data, &inputs, &opts)?.1
     };

@@ -3,6 +3,9 @@
 //! - [`metrics`]: pose accuracy (VIPE's `E_pos` / `E_ori`, per-axis error
 //!   distributions with histograms, the ESA/SPEED+ score) and the quality of
 //!   a fused visible + IR image (EN, SD, AG, SF, `Q^AB/F`), all in `f64`,
-//!   with JSON output for `orbpose eval --json` and later plots.
+//!   with JSON output for `orbpose eval --json` and later plots;
+//! - [`pipeline`]: the pipeline they measure, int8 (the core) or float (the
+//!   checkpoints), on fused, visible-only or IR-only input.
 
 pub mod metrics;
+pub mod pipeline;
