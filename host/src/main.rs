@@ -48,6 +48,9 @@ enum Command {
     Parity(orbpose_host::commands::parity::ParityArgs),
     /// Estimate the pose from a registered visible + IR pair (int8 core).
     Run(orbpose_host::commands::run::RunArgs),
+    /// The VIPE paper's tables (input, ablation, M, perturbations) in
+    /// Markdown from a folder of `orbpose eval --json` reports.
+    Results(orbpose_host::commands::results::ResultsArgs),
     /// Validate a weights blob and describe it (model, hash, MACs, arena,
     /// weights, layers).
     Inspect {
@@ -71,6 +74,7 @@ fn main() -> ExitCode {
         Command::Parity(args) => report("parity", orbpose_host::commands::parity::run(&args)),
         Command::Demo(args) => report("demo", orbpose_host::commands::eval::demo(&args)),
         Command::Eval(args) => report("eval", orbpose_host::commands::eval::run(&args)),
+        Command::Results(args) => report("results", orbpose_host::commands::results::run(&args)),
     }
 }
 

@@ -4,5 +4,6 @@
 pub mod eval;
 pub mod parity;
 pub mod quantize;
+pub mod results;
 pub mod run;
 pub mod train;

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use candle_core::Device;
 
-use super::quantize::calibration_pixels;
+use super::quantize::{calibration_pixels, fusion_net};
 use crate::eval::pipeline::Input;
 use crate::float::FloatNet;
 use crate::inspect;
@@ -30,6 +30,9 @@ pub struct ParityArgs {
     /// The fusion checkpoint that makes a pose network's inputs.
     #[arg(long)]
     pub fusion: Option<PathBuf>,
+    /// Description of the fusion checkpoint.
+    #[arg(long, default_value = "vipe-fusion")]
+    pub fusion_model: String,
     /// What the pose network was trained on.
     #[arg(long, value_enum, default_value_t)]
     pub input: Input,
@@ -44,7 +47,13 @@ pub fn run(a: &ParityArgs) -> Result<(), String> {
     let (net, _) = FloatNet::load(arch, &a.checkpoint, &Device::Cpu)
         .map_err(|e| format!("cannot load {}: {e}", a.checkpoint.display()))?;
     let blob = AlignedBlob::new(&std::fs::read(&a.blob).map_err(|e| format!("cannot read {}: {e}", a.blob.display()))?);
-    let pixels = calibration_pixels(arch, &a.data, a.pairs, a.input, a.fusion.as_deref())?;
+    let pixels = calibration_pixels(
+        arch,
+        &a.data,
+        a.pairs,
+        a.input,
+        fusion_net(a.fusion.as_deref(), &a.fusion_model)?.as_ref(),
+    )?;
     let s = arch.shape(arch.input());
     let n = pixels.len() / (s.h * s.w * s.c);
     let cmp = parity::compare(&net, blob.bytes(), &pixels, n)?;

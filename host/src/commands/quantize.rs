@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use candle_core::Device;
 use orbpose_core::model::Arch;
-use orbpose_core::model::vipe::{FUSION, GRID_HEIGHT, GRID_WIDTH};
+use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 
-use crate::eval::pipeline::Input;
+use crate::eval::pipeline::{Input, load_float};
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::quantize::{Calibration, IMAGE_INPUT, RangeMethod, SeededExport, export, export_seeded};
@@ -35,6 +35,9 @@ pub struct QuantizeArgs {
     /// (for `--input fused`).
     #[arg(long)]
     pub fusion: Option<PathBuf>,
+    /// Description of the fusion checkpoint.
+    #[arg(long, default_value = "vipe-fusion")]
+    pub fusion_model: String,
     /// What the pose network was trained on (`orbpose train --input`).
     #[arg(long, value_enum, default_value_t)]
     pub input: Input,
@@ -57,18 +60,14 @@ pub fn calibration_pixels(
     dir: &Path,
     n: usize,
     input: Input,
-    fusion: Option<&Path>,
+    fusion: Option<&FloatNet>,
 ) -> Result<Vec<u8>, String> {
     let data = Dataset::load(dir, GRID_WIDTH, GRID_HEIGHT, Some(n))?;
     let channels = arch.shape(arch.input()).c;
     Ok(match channels {
         2 => data.samples.iter().flat_map(crate::train::data::Sample::fusion_input).collect(),
         3 => match (input, fusion) {
-            (Input::Fused, Some(path)) => {
-                let (net, _) = FloatNet::load(&FUSION, path, &Device::Cpu)
-                    .map_err(|e| format!("cannot load fusion checkpoint {}: {e}", path.display()))?;
-                train::fused_images(&net, &data)?.concat()
-            }
+            (Input::Fused, Some(net)) => train::fused_images(net, &data)?.concat(),
             (Input::Fused, None) => return Err("a pose network on fused input needs --fusion CHECKPOINT".into()),
             (single, _) => data
                 .samples
@@ -79,6 +78,11 @@ pub fn calibration_pixels(
         },
         c => return Err(format!("no calibration images for a {c}-channel input")),
     })
+}
+
+/// The fusion network of `--fusion` / `--fusion-model`, if given.
+pub fn fusion_net(path: Option<&Path>, model: &str) -> Result<Option<FloatNet>, String> {
+    path.map(|p| load_float(model, p)).transpose()
 }
 
 /// Runs `orbpose quantize`.
@@ -94,7 +98,13 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let dir = a.calibration.as_deref().ok_or("--checkpoint needs --calibration DIR")?;
             let (net, _) = FloatNet::load(arch, ckpt, &Device::Cpu)
                 .map_err(|e| format!("cannot load checkpoint {}: {e}", ckpt.display()))?;
-            let pixels = calibration_pixels(arch, dir, a.images, a.input, a.fusion.as_deref())?;
+            let pixels = calibration_pixels(
+                arch,
+                dir,
+                a.images,
+                a.input,
+                fusion_net(a.fusion.as_deref(), &a.fusion_model)?.as_ref(),
+            )?;
             let s = arch.shape(arch.input());
             let n = pixels.len() / (s.h * s.w * s.c);
             let x =

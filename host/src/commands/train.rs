@@ -2,11 +2,9 @@
 
 use std::path::PathBuf;
 
-use candle_core::Device;
-use orbpose_core::model::vipe::{FUSION, GRID_HEIGHT, GRID_WIDTH};
+use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 
-use crate::eval::pipeline::Input;
-use crate::float::FloatNet;
+use crate::eval::pipeline::{Input, load_float};
 use crate::inspect;
 use crate::train::{self, TrainOptions, data::Dataset};
 
@@ -26,6 +24,9 @@ pub struct TrainArgs {
     /// The trained fusion checkpoint (pose stage).
     #[arg(long)]
     pub fusion: Option<PathBuf>,
+    /// Description of the fusion checkpoint.
+    #[arg(long, default_value = "vipe-fusion")]
+    pub fusion_model: String,
     /// What the pose network learns from: the fused image, or the visible
     /// or IR image alone (the paper's input comparison and no-fusion
     /// ablation).
@@ -85,11 +86,7 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
         let single = |s: &train::data::Sample| a.input.single_sensor_image(&s.visible, &s.infrared);
         let inputs = match (&a.fusion, a.input) {
             (_, Input::Visible | Input::Infrared) => data.samples.iter().filter_map(single).collect(),
-            (Some(path), Input::Fused) => {
-                let (fusion, _) = FloatNet::load(&FUSION, path, &Device::Cpu)
-                    .map_err(|e| format!("cannot load fusion checkpoint {}: {e}", path.display()))?;
-                train::fused_images(&fusion, &data)?
-            }
+            (Some(path), Input::Fused) => train::fused_images(&load_float(&a.fusion_model, path)?, &data)?,
             (None, Input::Fused) => {
                 return Err("the pose stage needs --fusion CHECKPOINT (or --input visible|infrared)".into());
             }

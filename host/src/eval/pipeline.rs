@@ -127,6 +127,15 @@ fn blob_bytes(path: Option<&Path>, shipped: &str) -> Result<AlignedBlob, String>
     }
 }
 
+/// The float network of description `name` (`orbpose inspect`'s names)
+/// from a checkpoint.
+pub fn load_float(name: &str, path: &Path) -> Result<FloatNet, String> {
+    let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
+    FloatNet::load(arch, path, &Device::Cpu)
+        .map(|(net, _)| net)
+        .map_err(|e| format!("cannot load {name} checkpoint {}: {e}", path.display()))
+}
+
 /// The known description a blob was exported for.
 fn blob_arch(blob: &AlignedBlob, what: &str) -> Result<&'static Arch, String> {
     let header = blob::parse_header(blob.bytes()).map_err(|e| format!("{what} blob refused: {e}"))?;
@@ -182,11 +191,7 @@ impl PipelineArgs {
             }
             Precision::Float => {
                 let load = |name: &str, path: Option<&Path>, flag: &str| -> Result<FloatNet, String> {
-                    let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
-                    let path = path.ok_or_else(|| format!("--precision float needs {flag} CHECKPOINT"))?;
-                    FloatNet::load(arch, path, &Device::Cpu)
-                        .map(|(net, _)| net)
-                        .map_err(|e| format!("cannot load {}: {e}", path.display()))
+                    load_float(name, path.ok_or_else(|| format!("--precision float needs {flag} CHECKPOINT"))?)
                 };
                 let fusion = if fused {
                     Some(load(&self.fusion_model, self.fusion_checkpoint.as_deref(), "--fusion-checkpoint")?)
