@@ -65,6 +65,26 @@ pub fn rgb565_to_rgb888(src: &[u8], order: ByteOrder, out: &mut [u8]) -> Result<
     Ok(())
 }
 
+/// Interleaved RGB888 (`src`) to RGB565 (`out`, 2 bytes a pixel), keeping
+/// each channel's top bits: what a camera set to RGB565 sends for that
+/// image (simulators and tests use it; [`rgb565_to_rgb888`] inverts it up
+/// to the dropped low bits).
+pub fn rgb888_to_rgb565(src: &[u8], order: ByteOrder, out: &mut [u8]) -> Result<(), FrameError> {
+    if !src.len().is_multiple_of(3) || src.len() / 3 * 2 != out.len() {
+        return Err(FrameError::Length);
+    }
+    for (rgb, px) in src.chunks_exact(3).zip(out.chunks_exact_mut(2)) {
+        let [r, g, b] = [rgb.first(), rgb.get(1), rgb.get(2)].map(|c| u16::from(c.copied().unwrap_or(0)));
+        let v = ((r >> 3) << 11) | ((g >> 2) << 5) | (b >> 3);
+        let bytes = match order {
+            ByteOrder::BigEndian => v.to_be_bytes(),
+            ByteOrder::LittleEndian => v.to_le_bytes(),
+        };
+        px.copy_from_slice(&bytes);
+    }
+    Ok(())
+}
+
 /// Full-range BT.601 YCbCr to RGB, 16.16 fixed point.
 fn ycbcr(y: u8, u: u8, v: u8) -> [u8; 3] {
     const ONE: i32 = 1 << 16;
@@ -93,6 +113,21 @@ pub fn yuv422_to_rgb888(src: &[u8], out: &mut [u8]) -> Result<(), FrameError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rgb565_encoding_round_trips_to_the_top_bits() -> Result<(), FrameError> {
+        let src: [u8; 12] = [255, 0, 0, 0, 255, 0, 0, 0, 255, 132, 130, 132];
+        let mut words = [0u8; 8];
+        rgb888_to_rgb565(&src, ByteOrder::BigEndian, &mut words)?;
+        assert_eq!(words, [0xF8, 0x00, 0x07, 0xE0, 0x00, 0x1F, 0x84, 0x10]);
+        let mut back = [0u8; 12];
+        rgb565_to_rgb888(&words, ByteOrder::BigEndian, &mut back)?;
+        assert_eq!(back, src);
+        rgb888_to_rgb565(&src[..3], ByteOrder::LittleEndian, &mut words[..2])?;
+        assert_eq!(words[..2], [0x00, 0xF8]);
+        assert_eq!(rgb888_to_rgb565(&src, ByteOrder::BigEndian, &mut words[..6]), Err(FrameError::Length));
+        Ok(())
+    }
 
     #[test]
     fn rgb565_primaries_and_extremes() -> Result<(), FrameError> {

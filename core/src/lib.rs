@@ -33,6 +33,8 @@
 //! Activations are NHWC and weights OHWI; [`layout`] is the one place that
 //! defines both. Modules follow the data flow: [`quant`] (arithmetic),
 //! [`layout`] (tensors), [`kernels`] (operators).
+//! [`camera`] moves frames from the sensors over DMA (ping-pong buffers,
+//! timeouts, overruns), [`frame`], [`vospi`] and [`ir`] decode them.
 #![no_std]
 #![cfg_attr(
     not(test),
@@ -46,6 +48,7 @@
     )
 )]
 
+pub mod camera;
 pub mod color;
 pub mod error;
 pub mod frame;

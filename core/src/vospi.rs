@@ -111,6 +111,41 @@ pub fn parse_packet(bytes: &[u8], max_packets: u16) -> Result<Packet<'_>, VospiE
     Ok(Packet::Video { number, segment, payload: bytes.get(4..).unwrap_or(&[]) })
 }
 
+/// Writes segment `segment` (1..=4) of a 160×120 frame of 14-bit counts as
+/// the camera sends it: [`VIDEO_PACKETS`] packets of [`PACKET_LEN`] bytes
+/// (ID, CRC, 80 big-endian pixels), the segment number in packet 20's ID.
+/// For simulators and tests; [`Reassembler`] reads it back.
+///
+/// # Errors
+/// [`VospiError::Segment`] for a segment outside 1..=4,
+/// [`VospiError::Length`] unless `out` holds exactly one segment.
+pub fn write_segment(frame: &[u16; WIDTH * HEIGHT], segment: u8, out: &mut [u8]) -> Result<(), VospiError> {
+    if segment == 0 || segment > SEGMENTS {
+        return Err(VospiError::Segment);
+    }
+    if out.len() != usize::from(VIDEO_PACKETS) * PACKET_LEN {
+        return Err(VospiError::Length);
+    }
+    let rows = usize::from(segment - 1) * (HEIGHT / usize::from(SEGMENTS));
+    for (number, packet) in (0u16..).zip(out.chunks_exact_mut(PACKET_LEN)) {
+        let mut id = number;
+        if number == 20 {
+            id |= u16::from(segment) << 12;
+        }
+        let start = (rows + usize::from(number / 2)) * WIDTH + usize::from(number % 2) * (WIDTH / 2);
+        let (head, payload) = packet.split_at_mut(4);
+        for (dst, px) in payload.chunks_exact_mut(2).zip(frame.iter().skip(start)) {
+            dst.copy_from_slice(&(px & 0x3FFF).to_be_bytes());
+        }
+        head.copy_from_slice(&[(id >> 8) as u8, id as u8, 0, 0]);
+        let crc = packet_crc(packet);
+        if let Some(c) = packet.get_mut(2..4) {
+            c.copy_from_slice(&crc.to_be_bytes());
+        }
+    }
+    Ok(())
+}
+
 /// What a pushed packet did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Progress {
@@ -151,6 +186,13 @@ impl Reassembler {
     #[must_use]
     pub fn frame(&self) -> &[u16; WIDTH * HEIGHT] {
         &self.frame
+    }
+
+    /// Drops any frame in progress and waits for the next packet 0 of
+    /// segment 1 (after the link lost packets the caller knows of, e.g. a
+    /// capture timeout).
+    pub fn reset(&mut self) {
+        self.resync();
     }
 
     fn resync(&mut self) {
@@ -246,6 +288,29 @@ mod tests {
             }
         }
         out
+    }
+
+    #[test]
+    fn written_segments_are_the_packets_the_camera_sends_and_reassemble() {
+        let mut frame = [0u16; WIDTH * HEIGHT];
+        for (i, px) in frame.iter_mut().enumerate() {
+            *px = (i % 16384) as u16;
+        }
+        // Byte for byte the packets built independently above.
+        let expected = frame_packets();
+        let mut r = Reassembler::new(false);
+        let mut segment = std::vec![0u8; usize::from(VIDEO_PACKETS) * PACKET_LEN];
+        for s in 1..=SEGMENTS {
+            write_segment(&frame, s, &mut segment).unwrap();
+            for (n, packet) in segment.chunks_exact(PACKET_LEN).enumerate() {
+                assert_eq!(packet, &expected[usize::from(s - 1) * 60 + n][..], "segment {s} packet {n}");
+                let progress = r.push(packet).unwrap();
+                assert_eq!(progress == Progress::Frame, s == SEGMENTS && n == 59);
+            }
+        }
+        assert_eq!(r.frame(), &frame);
+        assert_eq!(write_segment(&frame, 0, &mut segment), Err(VospiError::Segment));
+        assert_eq!(write_segment(&frame, 1, &mut segment[1..]), Err(VospiError::Length));
     }
 
     #[test]

@@ -160,3 +160,33 @@ fn unaligned_blob_and_small_arena_are_refused() {
     let mut small = vec![0i8; Plan::new(&TINY).arena_len() - 1];
     assert_eq!(ValidatedModel::new(&TINY, blob, &mut small).err(), Some(ModelError::Arena));
 }
+
+#[test]
+fn in_flight_integrity_check_sees_every_bit_flip() {
+    let bytes = write(&TINY, 5);
+    let words = aligned(&bytes);
+    let blob = &bytemuck::cast_slice::<u128, u8>(&words)[..bytes.len()];
+    let mut arena = vec![0i8; Plan::new(&TINY).arena_len()];
+    let model = ValidatedModel::new(&TINY, blob, &mut arena).expect("valid blob");
+    let intact = model.verify_integrity().expect("intact blob");
+    // The CRC it reports is the blob's trailing whole-blob CRC-32, computed
+    // independently here.
+    let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&bytes[..bytes.len() - 4]);
+    assert_eq!((intact.crc, intact.len), (crc, bytes.len()));
+    // What a bit flip after boot looks like to the check: every flipped
+    // copy is refused with a CRC error.
+    let mut flipped = bytes.clone();
+    for i in 0..bytes.len() {
+        for bit in 0..8 {
+            flipped[i] ^= 1 << bit;
+            let err = orbpose_core::model::verify_blob(&flipped).expect_err("flip not seen");
+            assert!(
+                matches!(err, ModelError::HeaderCrc | ModelError::BlobCrc | ModelError::Length),
+                "byte {i} bit {bit}: {err:?}"
+            );
+            flipped[i] ^= 1 << bit;
+        }
+    }
+    assert_eq!(orbpose_core::model::verify_blob(&flipped), Ok(intact));
+    assert!(orbpose_core::model::verify_blob(&bytes[..bytes.len() - 1]).is_err());
+}

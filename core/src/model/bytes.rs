@@ -12,6 +12,16 @@ pub fn as_i8(bytes: &[u8]) -> &[i8] {
     unsafe { core::slice::from_raw_parts(bytes.as_ptr().cast::<i8>(), bytes.len()) }
 }
 
+/// An `i8` buffer (an arena) as bytes, e.g. to use a free arena as scratch
+/// for decoding camera frames before the networks run.
+#[must_use]
+pub fn as_u8_mut(values: &mut [i8]) -> &mut [u8] {
+    // SAFETY: u8 and i8 have the same size and alignment and every bit
+    // pattern is valid for both; the exclusive borrow, length and lifetime
+    // are the input's.
+    unsafe { core::slice::from_raw_parts_mut(values.as_mut_ptr().cast::<u8>(), values.len()) }
+}
+
 /// The bytes as little-endian `i32`s, if their address is 4-aligned and
 /// their length a multiple of 4.
 #[must_use]

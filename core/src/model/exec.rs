@@ -49,11 +49,72 @@ enum LayerParams<'a> {
     Table(&'a [i8]),
 }
 
+/// What [`verify_blob`] found: an intact blob's
+/// whole-blob CRC-32 (stored and recomputed, equal) and its length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct BlobIntegrity {
+    /// The whole-blob CRC-32 (ISO-HDLC).
+    pub crc: u32,
+    /// Bytes checked.
+    pub len: usize,
+}
+
+/// CRC-32 of `bytes`, read with volatile loads (in 64-byte chunks) so that
+/// the compiler cannot reuse what an earlier pass read: the point is to see
+/// what the memory holds now.
+fn volatile_crc(bytes: &[u8]) -> u32 {
+    let mut digest = blob::CRC32.digest();
+    let mut chunk = [0u8; 64];
+    for part in bytes.chunks(chunk.len()) {
+        let n = part.len();
+        for (dst, src) in chunk.iter_mut().zip(part) {
+            // SAFETY: `src` is a valid `&u8`; a volatile read of it is a read.
+            *dst = unsafe { core::ptr::read_volatile(src) };
+        }
+        digest.update(chunk.get(..n).unwrap_or(&[]));
+    }
+    digest.finalize()
+}
+
+fn stored_u32(blob: &[u8], at: usize) -> Result<u32, ModelError> {
+    match blob.get(at..at + 4) {
+        Some(&[a, b, c, d]) => Ok(u32::from_le_bytes([a, b, c, d])),
+        _ => Err(ModelError::Length),
+    }
+}
+
+/// Re-reads a blob that validated earlier (at boot) and checks its header
+/// CRC and its whole-blob CRC against the bytes in memory now: the
+/// in-flight integrity check against a bit flipped in flash or RAM after
+/// boot, as cFS's checksum application does for its tables. The whole-blob
+/// CRC-32 covers every byte and detects any error of up to 32 bits in a row.
+/// One CRC pass over the blob (volatile reads), no inference.
+///
+/// # Errors
+/// [`ModelError::Length`], [`ModelError::HeaderCrc`] or
+/// [`ModelError::BlobCrc`] if anything changed.
+pub fn verify_blob(blob: &[u8]) -> Result<BlobIntegrity, ModelError> {
+    let len = blob.len();
+    if len < blob::HEADER_LEN + 4 || stored_u32(blob, 36)? as usize != len {
+        return Err(ModelError::Length);
+    }
+    if volatile_crc(blob.get(..44).ok_or(ModelError::Length)?) != stored_u32(blob, 44)? {
+        return Err(ModelError::HeaderCrc);
+    }
+    let crc = stored_u32(blob, len - 4)?;
+    if volatile_crc(blob.get(..len - 4).ok_or(ModelError::Length)?) != crc {
+        return Err(ModelError::BlobCrc);
+    }
+    Ok(BlobIntegrity { crc, len })
+}
+
 /// A blob proven to fit its description: evaluation needs no further
 /// checks.
 #[derive(Debug, Clone)]
 pub struct ValidatedModel<'a> {
     arch: &'a Arch,
+    blob: &'a [u8],
     plan: Plan,
     quant: [TensorQuant; MAX_TENSORS],
     layers: [LayerParams<'a>; MAX_LAYERS],
@@ -113,6 +174,7 @@ impl<'a> ValidatedModel<'a> {
 
         let mut model = Self {
             arch,
+            blob,
             plan: Plan::new(arch),
             quant: [TensorQuant { scale: 1.0, zero_point: 0 }; MAX_TENSORS],
             layers: [LayerParams::None; MAX_LAYERS],
@@ -201,6 +263,15 @@ impl<'a> ValidatedModel<'a> {
     #[must_use]
     pub fn arch(&self) -> &'a Arch {
         self.arch
+    }
+
+    /// Checks the blob this model was validated from again; see
+    /// [`verify_blob`].
+    ///
+    /// # Errors
+    /// As [`verify_blob`]; the model must not be used after an error.
+    pub fn verify_integrity(&self) -> Result<BlobIntegrity, ModelError> {
+        verify_blob(self.blob)
     }
 
     /// The memory plan.

@@ -8,7 +8,7 @@
 
 pub mod arch;
 pub mod blob;
-mod bytes;
+pub mod bytes;
 pub mod exec;
 pub mod pipeline;
 pub mod plan;
@@ -17,7 +17,7 @@ pub mod vipe;
 
 pub use arch::{Arch, ArchError, Fused, Layer, Op, TensorId};
 pub use blob::ModelError;
-pub use exec::{TensorQuant, ValidatedModel};
+pub use exec::{BlobIntegrity, TensorQuant, ValidatedModel, verify_blob};
 pub use plan::Plan;
 
 /// Every description this build knows: the VIPE defaults, the paper's
