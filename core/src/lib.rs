@@ -35,6 +35,8 @@
 //! [`layout`] (tensors), [`kernels`] (operators).
 //! [`camera`] moves frames from the sensors over DMA (ping-pong buffers,
 //! timeouts, overruns), [`frame`], [`vospi`] and [`ir`] decode them.
+//! [`telemetry`] packs pose reports and diagnostics as CCSDS space packets
+//! (PUS-C, CRC-16) and decodes the telecommands that answer them.
 #![no_std]
 #![cfg_attr(
     not(test),
@@ -59,6 +61,7 @@ pub mod model;
 pub mod orientation;
 pub mod pose;
 pub mod quant;
+pub mod telemetry;
 pub mod vospi;
 
 pub use error::KernelError;

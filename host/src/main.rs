@@ -51,6 +51,10 @@ enum Command {
     /// The VIPE paper's tables (input, ablation, M, perturbations) in
     /// Markdown from a folder of `orbpose eval --json` reports.
     Results(orbpose_host::commands::results::ResultsArgs),
+    /// Ground side of the board's telemetry: `tm decode FILE [--hex] [--json]`
+    /// prints one line per CCSDS packet and names the offset of every bad
+    /// one; exits 1 if any bytes were bad.
+    Tm(orbpose_host::commands::tm::TmArgs),
     /// Validate a weights blob and describe it (model, hash, MACs, arena,
     /// weights, layers).
     Inspect {
@@ -75,6 +79,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => report("demo", orbpose_host::commands::eval::demo(&args)),
         Command::Eval(args) => report("eval", orbpose_host::commands::eval::run(&args)),
         Command::Results(args) => report("results", orbpose_host::commands::results::run(&args)),
+        Command::Tm(args) => report("tm", orbpose_host::commands::tm::run(&args)),
     }
 }
 

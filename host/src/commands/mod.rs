@@ -6,4 +6,5 @@ pub mod parity;
 pub mod quantize;
 pub mod results;
 pub mod run;
+pub mod tm;
 pub mod train;
