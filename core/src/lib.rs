@@ -32,11 +32,14 @@
 //!
 //! Activations are NHWC and weights OHWI; [`layout`] is the one place that
 //! defines both. Modules follow the data flow: [`quant`] (arithmetic),
-//! [`layout`] (tensors), [`kernels`] (operators).
-//! [`camera`] moves frames from the sensors over DMA (ping-pong buffers,
-//! timeouts, overruns), [`frame`], [`vospi`] and [`ir`] decode them.
-//! [`telemetry`] packs pose reports and diagnostics as CCSDS space packets
-//! (PUS-C, CRC-16) and decodes the telecommands that answer them.
+//! [`layout`] (tensors), [`kernels`] (operators), [`model`] (descriptions,
+//! blobs, the executor, the pipelines). [`camera`] moves frames from the
+//! sensors over DMA (ping-pong buffers, timeouts, overruns); [`frame`],
+//! [`vospi`] and [`ir`] decode them; [`register`] maps each camera's image
+//! onto the network grid by a calibrated fixed-point affine map,
+//! bilinearly; [`telemetry`] packs pose reports and diagnostics as CCSDS
+//! space packets (PUS-C, CRC-16) and decodes the telecommands that answer
+//! them.
 #![no_std]
 #![cfg_attr(
     not(test),
@@ -61,6 +64,7 @@ pub mod model;
 pub mod orientation;
 pub mod pose;
 pub mod quant;
+pub mod register;
 pub mod telemetry;
 pub mod vospi;
 
