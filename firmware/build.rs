@@ -6,7 +6,7 @@
 //! feature) includes it. `-Tlink.x` goes to the bins only, so the library and
 //! its host tests link normally. Host targets get no layout.
 //!
-//! Every target gets the four fixture files that `src/fixture.rs` embeds:
+//! Every target gets the fixture files that `src/fixture.rs` embeds:
 //! copies of [`FIXTURE_FILES`] from the directory named by
 //! `ORBPOSE_VIPE_FIXTURE`, or empty files when it is unset or empty. Cargo
 //! runs this script in `firmware/`, so a relative path is taken from there:
@@ -20,9 +20,9 @@ use std::path::{Path, PathBuf};
 /// The environment variable naming the fixture directory.
 const FIXTURE_ENV: &str = "ORBPOSE_VIPE_FIXTURE";
 
-/// The fixture's files: both blobs, the visible RGB888 and the infrared
-/// 8-bit image at the network grid.
-const FIXTURE_FILES: [&str; 4] = ["fusion.blob", "pose.blob", "visible.rgb", "infrared.gray"];
+/// The fixture's files: the visible frames (RGB565) and the IR frames
+/// (VoSPI segments) the simulated cameras send.
+const FIXTURE_FILES: [&str; 2] = ["visible.rgb565", "infrared.vospi"];
 
 /// The memory layout for `target`, if it is one of the boards' targets.
 fn memory_layout(target: &str) -> Option<&'static str> {

@@ -1,16 +1,24 @@
-//! The VIPE fixture: two blobs and one frame pair, embedded at build time.
+//! The camera fixture: frames held in flash, as the sensors would send
+//! them, embedded at build time.
 //!
-//! `build.rs` copies `fusion.blob`, `pose.blob`, `visible.rgb` (RGB888,
-//! [`VISIBLE_LEN`](crate::vipe::VISIBLE_LEN) bytes) and `infrared.gray`
-//! (8-bit, [`INFRARED_LEN`](crate::vipe::INFRARED_LEN) bytes) from the
-//! directory named by the environment variable `ORBPOSE_VIPE_FIXTURE` into
-//! `OUT_DIR`, or writes four empty files there when it is unset; this module
-//! embeds them with `include_bytes!`. The QEMU tests (`orbpose-tests`)
-//! generate the directory deterministically and build the board bins with it
-//! set, so the firmware runs exactly the bytes the host runs.
+//! `build.rs` copies `visible.rgb565` (whole visible frames of
+//! [`VISIBLE_FRAME_LEN`] bytes each: RGB565, big-endian words, what the
+//! OV5640 sends at 200×160) and `infrared.vospi` (whole Lepton frames of
+//! [`vospi::SEGMENTS`] segments of [`SEGMENT_LEN`] bytes each: the VoSPI
+//! packets a Lepton 3.5 sends) from the directory named by the environment
+//! variable `ORBPOSE_VIPE_FIXTURE` into `OUT_DIR`, or writes empty files
+//! there when it is unset; this module embeds them with `include_bytes!`.
+//! The QEMU tests (`orbpose-tests`) render the scenes deterministically and
+//! build the board bins with the variable set; the simulated DMA
+//! peripheral then hands these bytes to the frame loop exactly as DCMI and
+//! SPI would.
 //!
-//! Each file sits in a 16-aligned static ([`Aligned`]), in flash on a board:
-//! the blobs are read zero-copy and need at least 4-byte alignment.
+//! The weights are not part of the fixture: the boards run the shipped
+//! blobs of `orbpose-weights`.
+
+use orbpose_core::vospi;
+
+use crate::frame_loop::{SEGMENT_LEN, VISIBLE_FRAME_LEN};
 
 /// Bytes stored 16-byte aligned.
 #[repr(C, align(16))]
@@ -33,22 +41,40 @@ macro_rules! embed {
     }};
 }
 
-/// The fusion network's blob (empty without a fixture).
-pub static FUSION_BLOB: &[u8] = embed!("fusion.blob");
+/// Every visible frame, back to back (empty without a fixture).
+pub static VISIBLE_FRAMES: &[u8] = embed!("visible.rgb565");
 
-/// The pose network's blob (empty without a fixture).
-pub static POSE_BLOB: &[u8] = embed!("pose.blob");
+/// Every IR frame as VoSPI segments, back to back (empty without a
+/// fixture).
+pub static INFRARED_SEGMENTS: &[u8] = embed!("infrared.vospi");
 
-/// The visible image, RGB888 at the network grid (empty without a fixture).
-pub static VISIBLE: &[u8] = embed!("visible.rgb");
+/// Bytes of one IR frame's segments.
+pub const INFRARED_FRAME_LEN: usize = vospi::SEGMENTS as usize * SEGMENT_LEN;
 
-/// The infrared image, 8-bit at the network grid (empty without a fixture).
-pub static INFRARED: &[u8] = embed!("infrared.gray");
+/// Scenes in the fixture: whole visible frames that have their IR frame
+/// (0 without a fixture).
+#[must_use]
+pub fn scenes() -> usize {
+    (VISIBLE_FRAMES.len() / VISIBLE_FRAME_LEN).min(INFRARED_SEGMENTS.len() / INFRARED_FRAME_LEN)
+}
 
 /// Whether the build embedded a fixture (`ORBPOSE_VIPE_FIXTURE` was set).
 #[must_use]
 pub fn is_present() -> bool {
-    !(FUSION_BLOB.is_empty() && POSE_BLOB.is_empty() && VISIBLE.is_empty() && INFRARED.is_empty())
+    scenes() > 0
+}
+
+/// The visible frame of scene `k`.
+#[must_use]
+pub fn visible(k: usize) -> Option<&'static [u8]> {
+    VISIBLE_FRAMES.get(k * VISIBLE_FRAME_LEN..(k + 1) * VISIBLE_FRAME_LEN)
+}
+
+/// Segment `s` (0-based) of scene `k`'s IR frame.
+#[must_use]
+pub fn infrared_segment(k: usize, s: usize) -> Option<&'static [u8]> {
+    let start = k * INFRARED_FRAME_LEN + s * SEGMENT_LEN;
+    INFRARED_SEGMENTS.get(start..start + SEGMENT_LEN)
 }
 
 #[cfg(test)]
@@ -56,9 +82,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn embedded_files_are_aligned() {
-        for bytes in [FUSION_BLOB, POSE_BLOB, VISIBLE, INFRARED] {
+    fn embedded_files_are_aligned_and_whole() {
+        for bytes in [VISIBLE_FRAMES, INFRARED_SEGMENTS] {
             assert!((bytes.as_ptr() as usize).is_multiple_of(16));
         }
+        if is_present() {
+            assert!(visible(scenes() - 1).is_some() && infrared_segment(scenes() - 1, 3).is_some());
+        }
+        assert!(visible(scenes()).is_none());
     }
 }

@@ -24,8 +24,9 @@
 //! the QEMU tests parse; [`static_buffer`] gives the bins their large
 //! buffers as statics; [`program`] is the sequence every bin runs (smoke,
 //! then VIPE, then the report); [`boards`] has one module per board, compiled only
-//! for that board's feature and architecture. The bins in `src/bin/` wire a
-//! board to the runs:
+//! for that board's feature and architecture; [`drivers`] configures the
+//! cameras (OV5640 over SCCB, the Lepton's CCI) through `embedded-hal`
+//! traits. The bins in `src/bin/` wire a board to the runs:
 //!
 //! | bin | feature | target | QEMU machine |
 //! |---|---|---|---|
@@ -48,9 +49,13 @@
 extern crate std;
 
 pub mod boards;
+pub mod drivers;
 pub mod fixture;
+pub mod flight;
+pub mod frame_loop;
 pub mod program;
 pub mod report;
 pub mod smoke;
+pub mod stack;
 pub mod static_buffer;
 pub mod vipe;

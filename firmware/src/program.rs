@@ -1,26 +1,28 @@
 //! What every board bin runs, in order, and how it reports.
 //!
 //! [`run`] does the smoke run ([`smoke::run`]), then, when the build
-//! embedded a [`fixture`], the VIPE pipeline on it
-//! ([`vipe::run_counted`]), and prints the lines of [`report`] for both.
-//! A bin only supplies its output stream, its instruction counter and the
-//! pipeline's buffers (its statics), so both boards run the same sequence.
+//! embedded a camera [`fixture`], the [`flight`] program (the frame loop on
+//! the scripted frames with the shipped weights), and prints the lines of
+//! [`report`] for both. A bin only supplies its output stream, its
+//! instruction counter and the buffers (its statics), so both boards run
+//! the same sequence.
 
 use core::fmt::Write;
 
-use crate::vipe::{self, VipeBuffers};
+use crate::flight::{self, FlightBuffers, Scenes};
 use crate::{fixture, report, smoke};
 
-/// Runs the smoke network and, with a fixture, the VIPE pipeline, counting
-/// each with `counter` and printing the report to `out`. `buffers` is
-/// `None` when the bin could not get its buffers (already taken), which is
-/// a failure only when there is a fixture to run.
+/// Runs the smoke network and, with a fixture, the flight program,
+/// counting each with `counter` and printing the report to `out`.
+/// `buffers` is `None` when the bin could not get its buffers (already
+/// taken), which is a failure only when there is a fixture to run.
 ///
-/// Returns whether every run succeeded and the whole report was printed.
+/// Returns whether every run succeeded (every scripted frame had its
+/// expected outcome) and the whole report was printed.
 pub fn run<W: Write>(
     out: &mut W,
     board: &str,
-    buffers: Option<VipeBuffers<'_>>,
+    buffers: Option<FlightBuffers<'_>>,
     mut counter: impl FnMut() -> u64,
 ) -> bool {
     let start = counter();
@@ -29,25 +31,27 @@ pub fn run<W: Write>(
     let mut pass = smoke.is_ok();
     let smoke_printed = report::write_smoke(out, board, &smoke, instructions);
 
-    let vipe_printed = if !fixture::is_present() {
+    let flight_printed = if !fixture::is_present() {
         report::write_vipe_absent(out)
-    } else if let Some(buffers) = buffers {
-        let result = vipe::run_counted(
-            fixture::FUSION_BLOB,
-            fixture::POSE_BLOB,
-            fixture::VISIBLE,
-            fixture::INFRARED,
-            buffers,
-            &mut counter,
-        );
-        pass &= result.is_ok();
-        report::write_vipe(out, &result)
     } else {
-        pass = false;
-        writeln!(out, "error=vipe: pipeline buffers already taken")
+        match (buffers, flight::shipped_blobs()) {
+            (Some(buffers), Some(blobs)) => {
+                let scenes = Scenes { visible: fixture::VISIBLE_FRAMES, infrared: fixture::INFRARED_SEGMENTS };
+                pass &= flight::run(out, scenes, blobs, buffers, &mut counter);
+                Ok(())
+            }
+            (None, _) => {
+                pass = false;
+                writeln!(out, "error=flight: buffers already taken")
+            }
+            (_, None) => {
+                pass = false;
+                writeln!(out, "error=flight: no shipped weights")
+            }
+        }
     };
 
-    let printed = smoke_printed.and(vipe_printed).and(report::write_result(out, pass));
+    let printed = smoke_printed.and(flight_printed).and(report::write_result(out, pass));
     pass && printed.is_ok()
 }
 

@@ -30,6 +30,7 @@
 
 use core::fmt::{self, Write};
 
+use crate::frame_loop::FrameResult;
 use crate::smoke::SmokeOutput;
 use crate::vipe::VipeRun;
 use orbpose_core::KernelError;
@@ -80,6 +81,49 @@ pub fn write_vipe<W: Write>(out: &mut W, result: &Result<VipeRun, PipelineError>
     writeln!(out, "vipe.confidence={}", report.estimate.confidence)?;
     writeln!(out, "vipe.validate_instructions={}", run.instructions.validate)?;
     writeln!(out, "vipe.instructions={}", run.instructions.estimate)
+}
+
+/// Writes one frame of the flight program: the result line (bit-exact
+/// across targets) and its cost line.
+///
+/// ```text
+/// frame.<n>=pose fused_crc=0x... xy=<x>,<y> z=<z> logits_crc=0x... pmf_crc=0x... pose=<x>,<y>,<z>,<rx>,<ry>,<rz> confidence=<c>
+/// frame.<n>=error <message>
+/// frame.<n>.expected=<yes|no> instructions=<capture>,<weights check>,<estimate>
+/// ```
+pub fn write_frame<W: Write>(out: &mut W, result: &FrameResult, expected: bool) -> fmt::Result {
+    let n = result.frame;
+    match &result.outcome {
+        Ok(report) => {
+            let [x, y] = report.xy;
+            let pose = &report.estimate.pose;
+            let [tx, ty, tz] = pose.translation;
+            let e = pose.euler;
+            writeln!(
+                out,
+                "frame.{n}=pose fused_crc=0x{:08x} xy={x},{y} z={} logits_crc=0x{:08x} pmf_crc=0x{:08x} \
+                 pose={tx},{ty},{tz},{},{},{} confidence={}",
+                report.fused_crc,
+                report.z,
+                report.logits_crc,
+                report.pmf_crc,
+                e.rx,
+                e.ry,
+                e.rz,
+                report.estimate.confidence
+            )?;
+        }
+        Err(error) => writeln!(out, "frame.{n}=error {error}")?,
+    }
+    let t = result.timing;
+    writeln!(
+        out,
+        "frame.{n}.expected={} instructions={},{},{}",
+        if expected { "yes" } else { "no" },
+        t.capture,
+        t.weights_check,
+        t.estimate
+    )
 }
 
 /// Writes the line that says the build embedded no VIPE fixture.

@@ -119,6 +119,40 @@ pub struct VipeRun {
     pub instructions: VipeInstructions,
 }
 
+/// Condenses the pipeline's state after [`Vipe::estimate`] returned
+/// `estimate` into a [`VipeReport`].
+///
+/// # Errors
+/// [`PipelineError::Shape`] if the pose network's outputs are not the
+/// default heads' sizes.
+pub fn report(vipe: &Vipe<'_>, workspace: &Workspace<'_>, estimate: PoseEstimate) -> Result<VipeReport, PipelineError> {
+    let raw = vipe.raw_outputs(workspace.arena)?;
+    let xy = match raw.xy {
+        &[x, y] => [x, y],
+        _ => return Err(PipelineError::Shape),
+    };
+    let z = match raw.z {
+        &[z] => z,
+        _ => return Err(PipelineError::Shape),
+    };
+    let mut logits = CRC32.digest();
+    for &logit in raw.logits {
+        logits.update(&[logit.cast_unsigned()]);
+    }
+    let mut pmf = CRC32.digest();
+    for p in workspace.orientation.iter() {
+        pmf.update(&p.to_le_bytes());
+    }
+    Ok(VipeReport {
+        fused_crc: CRC32.checksum(workspace.fused_value),
+        xy,
+        z,
+        logits_crc: logits.finalize(),
+        pmf_crc: pmf.finalize(),
+        estimate,
+    })
+}
+
 /// Runs the pipeline ([`FUSION`] then [`POSE`], [`OrientationGrid::VIPE`],
 /// [`PoseScaling::DEFAULT`]) on `visible` (RGB888, [`VISIBLE_LEN`] bytes)
 /// and `infrared` (8-bit, [`INFRARED_LEN`] bytes).
@@ -154,31 +188,7 @@ pub fn run_counted(
     let estimate = vipe.estimate(visible, infrared, &mut workspace)?;
     let estimated = counter();
 
-    let raw = vipe.raw_outputs(workspace.arena)?;
-    let xy = match raw.xy {
-        &[x, y] => [x, y],
-        _ => return Err(PipelineError::Shape),
-    };
-    let z = match raw.z {
-        &[z] => z,
-        _ => return Err(PipelineError::Shape),
-    };
-    let mut logits = CRC32.digest();
-    for &logit in raw.logits {
-        logits.update(&[logit.cast_unsigned()]);
-    }
-    let mut pmf = CRC32.digest();
-    for p in workspace.orientation.iter() {
-        pmf.update(&p.to_le_bytes());
-    }
-    let report = VipeReport {
-        fused_crc: CRC32.checksum(workspace.fused_value),
-        xy,
-        z,
-        logits_crc: logits.finalize(),
-        pmf_crc: pmf.finalize(),
-        estimate,
-    };
+    let report = report(&vipe, &workspace, estimate)?;
     let instructions =
         VipeInstructions { validate: validated.saturating_sub(start), estimate: estimated.saturating_sub(validated) };
     Ok(VipeRun { report, instructions })

@@ -2,9 +2,9 @@
 //!
 //! [`qemu`] builds a board's firmware bin, runs it under QEMU with exact
 //! instruction counting and parses its report, so the parity test and any
-//! later report tool drive the boards the same way. [`fixture`] generates
-//! the VIPE fixture (seeded blobs and a synthetic frame pair) that the
-//! firmware embeds, and runs the same pipeline on the host.
+//! later report tool drive the boards the same way. [`fixture`] renders
+//! the camera fixture (scenes as the sensors send them) that the firmware
+//! embeds, and runs the same flight program on the host.
 
 pub mod fixture;
 pub mod qemu;

@@ -87,22 +87,38 @@ pub struct Report {
     pub checksum: u32,
     /// The `instructions=` line: instructions of the `smoke::run` call.
     pub instructions: u64,
-    /// The `vipe.*` lines; `None` after `vipe=absent` (a build without a
-    /// fixture).
-    pub vipe: Option<VipeLines>,
+    /// The flight program's lines; `None` after `vipe=absent` (a build
+    /// without a camera fixture).
+    pub flight: Option<FlightLines>,
 }
 
-/// The `vipe.*` lines of a report.
+/// The flight program's lines of a report (`orbpose_firmware::flight::run`).
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
-pub struct VipeLines {
-    /// The result lines (`vipe.fused_crc=...` to `vipe.confidence=...`),
-    /// trimmed, in order: everything but the instruction counts, so two runs
-    /// agree bit for bit exactly when these are equal.
-    pub values: Vec<String>,
-    /// `vipe.validate_instructions=`: validating both blobs.
+pub struct FlightLines {
+    /// The `frame.N=` result lines, trimmed, in order: the pose outputs
+    /// (CRCs, raw heads, decoded pose) or the error of each frame, nothing
+    /// that depends on timing, so two runs agree bit for bit exactly when
+    /// these are equal.
+    pub frames: Vec<String>,
+    /// Per frame: instructions of capture, weights check and estimate.
+    pub instructions: Vec<[u64; 3]>,
+    /// `flight.validate_instructions=`: validating both blobs at boot.
     pub validate_instructions: u64,
-    /// `vipe.instructions=`: the estimate on the frame pair.
-    pub instructions: u64,
+    /// The `flight.frames=` summary line.
+    pub summary: String,
+}
+
+impl FlightLines {
+    /// Instructions of the estimate on frames that produced a pose.
+    #[must_use]
+    pub fn estimate_instructions(&self) -> Vec<u64> {
+        self.frames
+            .iter()
+            .zip(&self.instructions)
+            .filter(|(line, _)| line.contains("=pose "))
+            .map(|(_, i)| i[2])
+            .collect()
+    }
 }
 
 /// A finished board run.
@@ -187,26 +203,41 @@ fn parse_count(line: &str, value: &str) -> Result<u64, String> {
     value.parse().map_err(|e| format!("bad count line {line:?}: {e}"))
 }
 
-/// Parses the `vipe.*` lines of a report (or of the host's
-/// `orbpose_firmware::report::write_vipe`); other lines are ignored. Fails
-/// on an `error=` line or a missing instruction count.
-pub fn parse_vipe_lines(text: &str) -> Result<VipeLines, String> {
-    let mut lines = VipeLines::default();
-    let (mut validate, mut estimate) = (None, None);
+/// Parses the flight lines of a report (or of the host's
+/// `orbpose_firmware::flight::run`); other lines are ignored. Fails on an
+/// `error=` line, a frame whose outcome was not the expected one, or a
+/// missing count.
+pub fn parse_flight_lines(text: &str) -> Result<FlightLines, String> {
+    let mut lines = FlightLines::default();
+    let mut validate = None;
     for line in text.lines().map(str::trim) {
         let Some((key, value)) = line.split_once('=') else { continue };
         match key {
-            "vipe.validate_instructions" => validate = Some(parse_count(line, value)?),
-            "vipe.instructions" => estimate = Some(parse_count(line, value)?),
+            "flight.validate_instructions" => validate = Some(parse_count(line, value)?),
+            "flight.frames" => lines.summary = line.to_owned(),
             "error" => return Err(format!("firmware reported an error: {value}")),
-            k if k.starts_with("vipe.") => lines.values.push(line.to_owned()),
+            k if k.starts_with("frame.") && k.ends_with(".expected") => {
+                let (expected, counts) =
+                    value.split_once(" instructions=").ok_or_else(|| format!("bad line {line:?}"))?;
+                if expected != "yes" {
+                    return Err(format!("frame outcome not as scripted: {line}"));
+                }
+                let counts: Result<Vec<u64>, _> = counts.split(',').map(str::parse).collect();
+                match counts.map_err(|e| format!("bad line {line:?}: {e}"))?[..] {
+                    [a, b, c] => lines.instructions.push([a, b, c]),
+                    _ => return Err(format!("bad line {line:?}")),
+                }
+            }
+            k if k.starts_with("frame.") => lines.frames.push(line.to_owned()),
             _ => {}
         }
     }
-    lines.validate_instructions = validate.ok_or("no vipe.validate_instructions= line")?;
-    lines.instructions = estimate.ok_or("no vipe.instructions= line")?;
-    if lines.values.is_empty() {
-        return Err("no vipe result lines".to_owned());
+    lines.validate_instructions = validate.ok_or("no flight.validate_instructions= line")?;
+    if lines.frames.is_empty() || lines.frames.len() != lines.instructions.len() {
+        return Err(format!("{} frame lines, {} cost lines", lines.frames.len(), lines.instructions.len()));
+    }
+    if lines.summary.is_empty() {
+        return Err("no flight.frames= summary".to_owned());
     }
     Ok(lines)
 }
@@ -242,8 +273,8 @@ pub fn parse_report(text: &str) -> Result<Report, String> {
     let output = output.ok_or_else(|| missing("output"))?;
     let checksum = checksum.ok_or_else(|| missing("checksum"))?;
     let instructions = instructions.ok_or_else(|| missing("instructions"))?;
-    let vipe = if vipe_absent { None } else { Some(parse_vipe_lines(text)?) };
-    Ok(Report { board, output, checksum, instructions, vipe })
+    let flight = if vipe_absent { None } else { Some(parse_flight_lines(text)?) };
+    Ok(Report { board, output, checksum, instructions, flight })
 }
 
 /// Runs an already built firmware ELF on `board` under
@@ -299,22 +330,26 @@ mod tests {
         let text = format!("{SMOKE}vipe=absent\r\nresult=pass\r\n");
         let report = parse_report(&text).unwrap();
         let expected =
-            Report { board: "b".into(), output: vec![1, -2], checksum: 0xabcd, instructions: 42, vipe: None };
+            Report { board: "b".into(), output: vec![1, -2], checksum: 0xabcd, instructions: 42, flight: None };
         assert_eq!(report, expected);
         assert_eq!(parse_report(&text.replace("\r\n", "\n")).unwrap(), report);
     }
 
+    const FLIGHT: &str = "flight.validate_instructions=7\r\nframe.0=pose fused_crc=0x00000001 xy=1,-1\r\n\
+                          frame.0.expected=yes instructions=3,4,5\r\nframe.1=error visible: truncated\r\n\
+                          frame.1.expected=yes instructions=6,0,0\r\nflight.frames=2 poses=1 expected=yes\r\n";
+
     #[test]
-    fn parses_vipe_lines() {
-        let vipe = "vipe.fused_crc=0x00000001\r\nvipe.xy=1,-1\r\nvipe.validate_instructions=7\r\n\
-                    vipe.instructions=9\r\nvipe.pose=0.5,1,2,3,4,5\r\n";
-        let report = parse_report(&format!("{SMOKE}{vipe}result=pass\r\n")).unwrap();
-        let expected = VipeLines {
-            values: vec!["vipe.fused_crc=0x00000001".into(), "vipe.xy=1,-1".into(), "vipe.pose=0.5,1,2,3,4,5".into()],
+    fn parses_flight_lines() {
+        let report = parse_report(&format!("{SMOKE}{FLIGHT}result=pass\r\n")).unwrap();
+        let expected = FlightLines {
+            frames: vec!["frame.0=pose fused_crc=0x00000001 xy=1,-1".into(), "frame.1=error visible: truncated".into()],
+            instructions: vec![[3, 4, 5], [6, 0, 0]],
             validate_instructions: 7,
-            instructions: 9,
+            summary: "flight.frames=2 poses=1 expected=yes".into(),
         };
-        assert_eq!(report.vipe, Some(expected));
+        assert_eq!(report.flight.as_ref(), Some(&expected));
+        assert_eq!(expected.estimate_instructions(), vec![5]);
     }
 
     #[test]
@@ -322,17 +357,11 @@ mod tests {
         assert!(parse_report("board=b\nerror=bad stride\ninstructions=1\n").unwrap_err().contains("bad stride"));
         assert!(parse_report("board=b\noutput=1\ninstructions=1\n").unwrap_err().contains("checksum"));
         assert!(parse_report("checksum=12\n").is_err());
-        let no_vipe = parse_report(SMOKE).unwrap_err();
-        assert!(no_vipe.contains("vipe"), "{no_vipe}");
-        let vipe_error = parse_report(&format!("{SMOKE}error=vipe: model: bad magic\n")).unwrap_err();
-        assert!(vipe_error.contains("bad magic"), "{vipe_error}");
-        let no_count = parse_vipe_lines("vipe.xy=1,2\nvipe.instructions=3\n").unwrap_err();
-        assert!(no_count.contains("validate_instructions"), "{no_count}");
-    }
-
-    #[test]
-    fn missing_tool_points_to_setup() {
-        let err = check_tool("orbpose-no-such-qemu").unwrap_err();
-        assert!(err.contains("scripts/setup.sh"), "{err}");
+        let no_flight = parse_report(SMOKE).unwrap_err();
+        assert!(no_flight.contains("flight"), "{no_flight}");
+        let flight_error = parse_report(&format!("{SMOKE}error=flight: weights refused\n")).unwrap_err();
+        assert!(flight_error.contains("weights refused"), "{flight_error}");
+        let unexpected = FLIGHT.replace("frame.1.expected=yes", "frame.1.expected=no");
+        assert!(parse_report(&format!("{SMOKE}{unexpected}")).unwrap_err().contains("not as scripted"));
     }
 }

@@ -1,15 +1,21 @@
-//! Host-vs-QEMU parity: the smoke network and the whole VIPE int8 pipeline.
+//! Host-vs-QEMU parity: the smoke network and the whole flight program —
+//! camera frames over the simulated DMA, decode, registration, weights
+//! checks, the VIPE int8 pipeline with the shipped weights — on both boards.
 //!
-//! The VIPE fixture (seeded blobs, a synthetic visible + infrared pair) is
-//! generated once for this test binary, in `target/qemu/vipe-fixture/`. Each
-//! board's firmware is built with it embedded (release, its own target
-//! directory) and run under QEMU with exact instruction counting. Its smoke
-//! output and checksum must equal `orbpose_firmware::smoke::run()` here on
-//! the host, and its `vipe.*` lines (CRC of the fused V image, raw XY and Z,
-//! CRC of the orientation logits, the decoded pose and confidence) must
-//! equal those of `orbpose_firmware::vipe::run` on the same bytes here: the
-//! pipeline is bit-exact across x86-64, Cortex-M7 and RV32. Instruction
-//! counts and QEMU wall times are printed (`--nocapture`).
+//! The camera fixture (two rendered scenes as RGB565 visible frames and
+//! VoSPI IR segments) is generated once for this test binary, in
+//! `target/qemu/vipe-fixture/`. Each board's firmware is built with it
+//! embedded (release, its own target directory) and run under QEMU with
+//! exact instruction counting. Its smoke output and checksum must equal
+//! `orbpose_firmware::smoke::run()` here on the host, and its `frame.N=`
+//! lines — per frame the CRC of the fused V image, raw XY and Z, the CRCs
+//! of the orientation logits and PMF, the decoded pose and confidence, or
+//! the frame's error — must equal those of `orbpose_firmware::flight::run`
+//! on the same bytes here: the pipeline is bit-exact across x86-64,
+//! Cortex-M7 and RV32, and the scripted faults (a visible frame killed
+//! mid-transfer, a corrupted VoSPI packet, a stalled visible DMA, an IR bus
+//! fault) each cost exactly their frame on every target. Instruction counts
+//! and QEMU wall times are printed (`--nocapture`).
 //!
 //! A missing QEMU fails the test with a pointer to `scripts/setup.sh`: a
 //! parity check that silently skips is no check.
@@ -17,39 +23,35 @@
 use std::sync::OnceLock;
 use std::time::Instant;
 
-use orbpose_firmware::vipe::{VipeInstructions, VipeRun};
-use orbpose_firmware::{report, smoke};
-use orbpose_tests::fixture::{VipeFixture, vipe_fixture};
-use orbpose_tests::qemu::{self, Board, VipeLines};
+use orbpose_firmware::smoke;
+use orbpose_tests::fixture::{CameraFixture, camera_fixture};
+use orbpose_tests::qemu::{self, Board, FlightLines};
 
-fn fixture() -> &'static VipeFixture {
+fn fixture() -> &'static CameraFixture {
     static TIMED: OnceLock<()> = OnceLock::new();
     let started = Instant::now();
-    let fixture = match vipe_fixture() {
+    let fixture = match camera_fixture() {
         Ok(fixture) => fixture,
-        Err(e) => panic!("cannot create the VIPE fixture: {e}"),
+        Err(e) => panic!("cannot create the camera fixture: {e}"),
     };
     TIMED.get_or_init(|| {
-        println!("VIPE fixture in {} ({:.1} s)", fixture.dir.display(), started.elapsed().as_secs_f64())
+        println!("camera fixture in {} ({:.1} s)", fixture.dir.display(), started.elapsed().as_secs_f64())
     });
     fixture
 }
 
-/// The `vipe.*` lines of the host's run on the fixture, computed once.
-fn host_vipe() -> &'static VipeLines {
-    static HOST: OnceLock<VipeLines> = OnceLock::new();
+/// The flight lines of the host's run on the fixture, computed once.
+fn host_flight() -> &'static FlightLines {
+    static HOST: OnceLock<FlightLines> = OnceLock::new();
     HOST.get_or_init(|| {
-        let fixture = fixture();
         let started = Instant::now();
-        let report = match fixture.run_on_host() {
-            Ok(report) => report,
-            Err(e) => panic!("vipe::run failed on the host: {e}"),
+        let (text, pass) = fixture().run_on_host();
+        assert!(pass, "the flight program failed on the host:\n{text}");
+        let lines = match qemu::parse_flight_lines(&text) {
+            Ok(lines) => lines,
+            Err(e) => panic!("host flight report: {e}\n{text}"),
         };
-        let mut text = String::new();
-        let run = Ok(VipeRun { report, instructions: VipeInstructions::default() });
-        report::write_vipe(&mut text, &run).unwrap();
-        let lines = qemu::parse_vipe_lines(&text).unwrap();
-        println!("host (x86-64) VIPE ({:.1} s): {}", started.elapsed().as_secs_f64(), lines.values.join(" "));
+        println!("host (x86-64) flight ({:.1} s):\n  {}", started.elapsed().as_secs_f64(), lines.frames.join("\n  "));
         lines
     })
 }
@@ -59,32 +61,36 @@ fn check_board(board: &Board) {
         Ok(host) => host,
         Err(e) => panic!("smoke::run failed on the host: {e}"),
     };
-    let host_vipe = host_vipe();
+    let host_flight = host_flight();
     let run = match qemu::run_board(board, &fixture().env()) {
         Ok(run) => run,
         Err(e) => panic!("{} ({}): {e}", board.name, board.target),
     };
     let report = &run.report;
-    let Some(vipe) = &report.vipe else {
+    let Some(flight) = &report.flight else {
         panic!("{}: firmware says vipe=absent although it was built with the fixture", board.name)
     };
+    let estimates = flight.estimate_instructions();
     println!(
-        "{}: smoke instructions={} checksum={:#010x} (host {:#010x}); VIPE instructions={} per frame \
-         (+{} validating both blobs); QEMU wall {:.2} s",
+        "{}: smoke instructions={} checksum={:#010x} (host {:#010x}); validating both blobs {} instructions; \
+         estimate per frame {:?}; per-frame (capture, weights check, estimate) {:?}; QEMU wall {:.2} s",
         board.name,
         report.instructions,
         report.checksum,
         host.checksum,
-        vipe.instructions,
-        vipe.validate_instructions,
+        flight.validate_instructions,
+        estimates,
+        flight.instructions,
         run.wall.as_secs_f64()
     );
-    println!("{} VIPE: {}", board.name, vipe.values.join(" "));
+    println!("{} {}", board.name, flight.summary);
     assert_eq!(report.output, host.output, "{}: smoke output differs from the host's", board.name);
     assert_eq!(report.checksum, host.checksum, "{}: smoke checksum differs from the host's", board.name);
     assert!(report.instructions > 0, "{}: no smoke instructions counted", board.name);
-    assert_eq!(vipe.values, host_vipe.values, "{}: VIPE result differs from the host's", board.name);
-    assert!(vipe.instructions > 0 && vipe.validate_instructions > 0, "{}: no VIPE instructions counted", board.name);
+    assert_eq!(flight.frames, host_flight.frames, "{}: frame results differ from the host's", board.name);
+    assert_eq!(flight.summary, host_flight.summary, "{}: flight summary differs from the host's", board.name);
+    assert!(estimates.len() == 3 && estimates.iter().all(|&n| n > 0), "{}: estimates {estimates:?}", board.name);
+    assert!(flight.validate_instructions > 0, "{}: no validation instructions counted", board.name);
 }
 
 #[test]

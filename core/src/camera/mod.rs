@@ -77,6 +77,12 @@ impl<const N: usize> DmaBuffer<N> {
     }
 }
 
+impl<const N: usize> fmt::Debug for DmaBuffer<N> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "DmaBuffer<{N}>")
+    }
+}
+
 impl<const N: usize> Default for DmaBuffer<N> {
     fn default() -> Self {
         Self::new()

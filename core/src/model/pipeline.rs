@@ -196,18 +196,30 @@ impl<'a> Vipe<'a> {
         infrared: &[u8],
         ws: &mut Workspace<'_>,
     ) -> Result<PoseEstimate, PipelineError> {
+        if visible.len() != ws.fused_rgb.len() {
+            return Err(PipelineError::Shape);
+        }
+        ws.fused_rgb.copy_from_slice(visible);
+        self.estimate_in_place(infrared, ws)
+    }
+
+    /// [`Self::estimate`] with the visible image already in
+    /// `ws.fused_rgb` (where the fused image replaces it): the same bytes
+    /// out, one RGB image less in RAM.
+    ///
+    /// # Errors
+    /// As [`Self::estimate`].
+    pub fn estimate_in_place(&self, infrared: &[u8], ws: &mut Workspace<'_>) -> Result<PoseEstimate, PipelineError> {
         let n = self.pixels();
-        if visible.len() != 3 * n
-            || infrared.len() != n
+        if infrared.len() != n
             || ws.fused_value.len() != n
             || ws.fused_rgb.len() != 3 * n
             || ws.orientation.len() < self.grid.num_points()
         {
             return Err(PipelineError::Shape);
         }
-        ws.fused_rgb.copy_from_slice(visible);
         if let Some(fusion) = &self.fusion {
-            color::rgb_to_value(visible, ws.fused_value)?;
+            color::rgb_to_value(ws.fused_rgb, ws.fused_value)?;
             let input = fusion.input_mut(ws.arena)?;
             for ((pair, &v), &ir) in input.chunks_exact_mut(2).zip(ws.fused_value.iter()).zip(infrared) {
                 if let [a, b] = pair {

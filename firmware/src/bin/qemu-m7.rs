@@ -31,7 +31,7 @@ mod board {
 
     use cortex_m_rt::{ExceptionFrame, entry, exception};
     use orbpose_firmware::boards::mps2_an500::{self, Console, InstructionCounter};
-    use orbpose_firmware::{program, vipe};
+    use orbpose_firmware::{flight, program};
 
     #[entry]
     fn main() -> ! {
@@ -40,7 +40,7 @@ mod board {
             mps2_an500::exit(false);
         };
         let counter = InstructionCounter::start(peripherals.SYST);
-        let pass = program::run(&mut Console::stdout(), mps2_an500::BOARD, vipe::take_static_buffers(), || {
+        let pass = program::run(&mut Console::stdout(), mps2_an500::BOARD, flight::take_static_buffers(), || {
             counter.instructions()
         });
         mps2_an500::exit(pass);

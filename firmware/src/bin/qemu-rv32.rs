@@ -32,7 +32,7 @@ mod board {
     use core::panic::PanicInfo;
 
     use orbpose_firmware::boards::qemu_virt::{self, Uart};
-    use orbpose_firmware::{program, vipe};
+    use orbpose_firmware::{flight, program};
     use riscv::register::{mcause, mepc, mtval};
 
     /// Exit status of a failed smoke or VIPE run.
@@ -45,7 +45,7 @@ mod board {
     #[riscv_rt::entry]
     fn main() -> ! {
         let pass =
-            program::run(&mut Uart, qemu_virt::BOARD, vipe::take_static_buffers(), qemu_virt::instructions_retired);
+            program::run(&mut Uart, qemu_virt::BOARD, flight::take_static_buffers(), qemu_virt::instructions_retired);
         qemu_virt::exit(if pass { 0 } else { EXIT_RUN_FAILED });
     }
 
