@@ -16,8 +16,12 @@ use orbpose_core::camera::sim::{Injection, Scheduled, SimulatedDma};
 use orbpose_core::camera::{Capture, CaptureError, DmaBuffer, DmaFault};
 use orbpose_core::model::pipeline::{PoseScaling, Vipe};
 use orbpose_core::model::vipe::{FUSION, POSE};
+use orbpose_core::telemetry::{
+    self, AckFlags, LAST_FRAME, MAX_TELECOMMAND_LEN, Mode, SequenceCount, TcHeader, Telecommand, TelecommandPacket,
+};
 use orbpose_core::vospi::{self, Reassembler, VospiError};
 
+use crate::downlink::{self, Link, Response};
 use crate::frame_loop::{
     Blobs, FrameError, FrameLoop, FrameResult, LoopBuffers, LoopConfig, SEGMENT_BUFFER_LEN, SEGMENT_LEN,
     VISIBLE_FRAME_LEN,
@@ -90,10 +94,48 @@ pub const SCRIPT: [ScriptedFrame; 7] = [
     frame(0, Injection::None, (0, Injection::None), Expect::Pose),
 ];
 
+/// What the ground sends before a frame.
+#[derive(Debug, Clone, Copy)]
+pub enum Uplink {
+    /// A telecommand as encoded on the ground.
+    Command(Telecommand),
+    /// A telecommand with one bit flipped on the way up (the board must
+    /// refuse it).
+    Corrupted(Telecommand),
+}
+
+/// The telecommands of the script, by the frame they arrive before:
+/// diagnostics of the last frame, a weights check, a corrupted mode change
+/// that must change nothing, then diagnostic mode for the last frames.
+pub const UPLINK: [(u32, Uplink); 4] = [
+    (2, Uplink::Command(Telecommand::RequestDiagnostics { frame: LAST_FRAME })),
+    (3, Uplink::Command(Telecommand::VerifyWeightsCrc)),
+    (4, Uplink::Corrupted(Telecommand::SetMode(Mode::Standby))),
+    (5, Uplink::Command(Telecommand::SetMode(Mode::Diagnostic))),
+];
+
+/// Encodes `uplink` as the ground would (flipping one bit for
+/// [`Uplink::Corrupted`]) into `out`; the packet's length.
+fn uplink_bytes(uplink: Uplink, sequence: u16, out: &mut [u8; MAX_TELECOMMAND_LEN]) -> usize {
+    let (command, corrupt) = match uplink {
+        Uplink::Command(c) => (c, false),
+        Uplink::Corrupted(c) => (c, true),
+    };
+    let header =
+        TcHeader { sequence_count: SequenceCount::wrapping(sequence), source_id: 0x0101, ack: AckFlags::default() };
+    let n = telemetry::encode_telecommand(&TelecommandPacket { header, command }, out).unwrap_or(0);
+    if corrupt && let Some(b) = out.get_mut(n / 2) {
+        *b ^= 0x08;
+    }
+    n
+}
+
 /// Bytes the simulated DMA moves a poll: visible, IR.
 pub const CHUNKS: (usize, usize) = (4096, 1640);
 /// Polls of idle before each frame start: visible, IR.
 pub const IDLE_POLLS: (u32, u32) = (4, 1);
+/// Frames between the periodic weights checks in the script.
+pub const CHECK_EVERY: u32 = 3;
 /// Capture timeout: instructions (ticks) without progress.
 pub const TIMEOUT: u32 = 2_000_000;
 
@@ -217,7 +259,8 @@ pub fn run<W: Write>(
         Err(e) => return fail(out, format_args!("weights refused: {e}")),
     };
     let config = match LoopConfig::boresighted() {
-        Ok(c) => c,
+        // A weights check before every third frame, so the script shows it.
+        Ok(c) => LoopConfig { check_every: CHECK_EVERY, ..c },
         Err(e) => return fail(out, format_args!("{e}")),
     };
     let [v0, v1] = visible_dma;
@@ -235,14 +278,39 @@ pub fn run<W: Write>(
     };
     let mut printed = writeln!(out, "flight.validate_instructions={}", validated.saturating_sub(start));
     let mut frame_loop = FrameLoop::new(visible, infrared, config, blobs, vipe);
+    let mut link = Link::new(Mode::Estimate);
     let mut pass = true;
     let mut poses = 0u32;
-    for scripted in &SCRIPT {
+    for (i, scripted) in (0u32..).zip(&SCRIPT) {
+        for (k, &(_, uplink)) in (0u16..).zip(UPLINK.iter()).filter(|(_, (before, _))| *before == i) {
+            let mut bytes = [0u8; MAX_TELECOMMAND_LEN];
+            let n = uplink_bytes(uplink, k, &mut bytes);
+            let response = link.handle(bytes.get(..n).unwrap_or(&[]), blobs);
+            pass &= matches!((uplink, &response), (Uplink::Command(_), Ok(_)) | (Uplink::Corrupted(_), Err(_)));
+            printed = printed.and(match response {
+                Ok(Response::ModeSet(mode)) => writeln!(out, "tc.{i}=mode {}", mode.name()),
+                Ok(Response::NoFrameYet) => writeln!(out, "tc.{i}=diagnostics: no frame yet"),
+                Ok(Response::Report(telemetry)) => {
+                    let packet = link.packet(telemetry, now());
+                    writeln!(out, "tc.{i}=report").and(downlink::write_packet(out, &packet))
+                }
+                Err(e) => writeln!(out, "tc.{i}=refused {e}"),
+            });
+        }
         let result: FrameResult = frame_loop.step(&mut loop_buffers, &mut now);
         let ok = scripted.expect.matches(&result.outcome);
         pass &= ok;
         poses += u32::from(result.outcome.is_ok());
         printed = printed.and(report::write_frame(out, &result, ok));
+        let pose = link.pose_report(&result);
+        if link.mode() != Mode::Standby {
+            let packet = link.packet(pose, now());
+            printed = printed.and(downlink::write_packet(out, &packet));
+        }
+        if let Some(diagnostics) = link.diagnostics() {
+            let packet = link.packet(diagnostics, now());
+            printed = printed.and(downlink::write_packet(out, &packet));
+        }
     }
     let v = frame_loop.visible().stats();
     let i = frame_loop.infrared().stats();
@@ -262,6 +330,7 @@ pub fn run<W: Write>(
 mod tests {
     use super::*;
     use crate::frame_loop::testing::{Held, scene};
+    use orbpose_core::telemetry::{StatusFlags, Telemetry, TelemetryPacket};
     use std::boxed::Box;
     use std::string::String;
     use std::vec::Vec;
@@ -290,21 +359,82 @@ mod tests {
             t
         });
         assert!(pass, "{text}");
-        let lines: Vec<&str> = text.lines().collect();
-        assert!(lines[0].starts_with("flight.validate_instructions="), "{text}");
-        assert!(lines[1].starts_with("frame.0=pose fused_crc=0x"), "{text}");
-        assert_eq!(lines[3], "frame.1=error visible: frame truncated after 32000 bytes", "{text}");
-        assert!(lines[5].starts_with("frame.2=pose"), "{text}");
-        assert_eq!(lines[7], "frame.3=error infrared: VoSPI packet CRC mismatch", "{text}");
-        assert_eq!(lines[9], "frame.4=error visible: capture timeout: DMA stalled after 20000 bytes", "{text}");
-        assert_eq!(lines[11], "frame.5=error infrared: DMA transfer error", "{text}");
+        let lines: Vec<&str> = text.lines().filter(|l| l.starts_with("frame.") && !l.contains(".expected=")).collect();
+        assert!(text.starts_with("flight.validate_instructions="), "{text}");
+        assert!(lines[0].starts_with("frame.0=pose fused_crc=0x"), "{text}");
+        assert_eq!(lines[1], "frame.1=error visible: frame truncated after 32000 bytes", "{text}");
+        assert!(lines[2].starts_with("frame.2=pose"), "{text}");
+        assert_eq!(lines[3], "frame.3=error infrared: VoSPI packet CRC mismatch", "{text}");
+        assert_eq!(lines[4], "frame.4=error visible: capture timeout: DMA stalled after 20000 bytes", "{text}");
+        assert_eq!(lines[5], "frame.5=error infrared: DMA transfer error", "{text}");
         // Frame 6 sees frame 0's scene again: the same bytes out.
-        assert_eq!(lines[13].replacen("frame.6", "frame.0", 1), lines[1], "{text}");
-        assert_ne!(lines[5].replacen("frame.2", "frame.0", 1), lines[1], "two scenes, one pose: {text}");
-        assert!(lines.iter().all(|l| !l.contains("expected=no")), "{text}");
+        assert_eq!(lines[6].replacen("frame.6", "frame.0", 1), lines[0], "{text}");
+        assert_ne!(lines[2].replacen("frame.2", "frame.0", 1), lines[0], "two scenes, one pose: {text}");
+        assert!(!text.contains("expected=no"), "{text}");
+        let tc: Vec<&str> = text.lines().filter(|l| l.starts_with("tc.")).collect();
+        assert_eq!(tc[0], "tc.2=report");
+        assert_eq!(tc[1], "tc.3=report");
+        assert!(tc[2].starts_with("tc.4=refused "), "{text}");
+        assert_eq!(tc[3], "tc.5=mode diagnostic");
+        // The downlink: every packet decodes, sequence counts run 0, 1, ...
+        let packets: Vec<TelemetryPacket> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("tm="))
+            .map(|hex| {
+                let bytes: Vec<u8> =
+                    (0..hex.len()).step_by(2).map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap()).collect();
+                let (packet, n) = telemetry::decode_telemetry(&bytes).unwrap();
+                assert_eq!(n, bytes.len());
+                packet
+            })
+            .collect();
+        assert_eq!(packets.len(), 7 + 2 + 2, "{text}");
+        for (k, p) in packets.iter().enumerate() {
+            assert_eq!(usize::from(p.header.sequence_count.value()), k);
+        }
+        let flags: Vec<StatusFlags> = packets
+            .iter()
+            .filter_map(|p| match p.telemetry {
+                Telemetry::Pose(pose) => Some(pose.flags),
+                _ => None,
+            })
+            .collect();
         assert_eq!(
-            lines[15], "flight.frames=7 poses=3 visible.truncated=1 visible.timeouts=1 infrared.faults=1 expected=yes",
-            "{text}"
+            flags,
+            [
+                StatusFlags::OK,
+                StatusFlags::VISIBLE_TRUNCATED,
+                StatusFlags::OK,
+                StatusFlags::VOSPI_CRC,
+                StatusFlags::VISIBLE_DMA_STALL,
+                StatusFlags::INFRARED_FAULT,
+                StatusFlags::OK
+            ]
+        );
+        let Some(Telemetry::WeightsCheck(check)) =
+            packets.iter().map(|p| p.telemetry).find(|t| matches!(t, Telemetry::WeightsCheck(_)))
+        else {
+            panic!("no weights check report: {text}")
+        };
+        let blobs = shipped_blobs().unwrap();
+        for (c, blob) in check.checks().iter().zip([blobs.fusion, blobs.pose]) {
+            let stored = u32::from_le_bytes(blob[blob.len() - 4..].try_into().unwrap());
+            assert!(c.passed() && c.expected_crc32 == stored, "{c:?}");
+        }
+        let diagnostics: Vec<u32> = packets
+            .iter()
+            .filter_map(|p| match p.telemetry {
+                Telemetry::Diagnostics(d) => Some(d.frame),
+                _ => None,
+            })
+            .collect();
+        // Asked for after frame 1 (which failed), then every frame in
+        // diagnostic mode.
+        assert_eq!(diagnostics, [1, 5, 6]);
+        assert!(
+            text.contains(
+                "flight.frames=7 poses=3 visible.truncated=1 visible.timeouts=1 infrared.faults=1 expected=yes"
+            )
         );
     }
 }

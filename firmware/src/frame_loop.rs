@@ -40,7 +40,7 @@ use orbpose_core::model::{BlobIntegrity, ModelError, verify_blob};
 use orbpose_core::register::{self, RegisterError, RegistrationMap};
 use orbpose_core::vospi::{self, Progress, Reassembler, VospiError};
 
-use crate::vipe::{self, ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN, VipeReport};
+use crate::vipe::{self, ARENA_LEN, CRC32, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN, VipeReport};
 
 /// Width of the visible sensor's output (the OV5640's scaler set to
 /// 200×160: 1.25 times the grid, the grid's aspect ratio).
@@ -134,12 +134,16 @@ impl fmt::Display for FrameError {
 /// Instructions (or ticks) each phase of a frame took.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct FrameTiming {
-    /// Capturing and decoding both frames, registration included.
-    pub capture: u64,
-    /// The weights check (0 on frames without one).
+    /// The weights check before the frame (0 on frames without one).
     pub weights_check: u64,
-    /// The pipeline.
-    pub estimate: u64,
+    /// Waiting for and receiving both frames over DMA.
+    pub capture: u64,
+    /// Decoding both frames and registering them to the grid.
+    pub decode: u64,
+    /// The fusion stage (HSV, fusion network, recombination).
+    pub fusion: u64,
+    /// The pose network and the orientation decode.
+    pub pose: u64,
 }
 
 /// One frame's result.
@@ -149,6 +153,9 @@ pub struct FrameResult {
     pub frame: u32,
     /// The report, or why there is none.
     pub outcome: Result<VipeReport, FrameError>,
+    /// CRC-32s of the registered visible and IR images the networks saw
+    /// (`None` when the frame was not captured whole).
+    pub inputs_crc: Option<[u32; 2]>,
     /// What it cost.
     pub timing: FrameTiming,
 }
@@ -243,13 +250,10 @@ impl<'b, 'w, V: FrameDma, I: FrameDma, const VN: usize, const IN: usize> FrameLo
             self.weights = check_blobs(self.blobs);
         }
         let checked_at = now();
-        let captured = self.capture(buffers, &mut now);
-        let captured_at = now();
-        let mut timing = FrameTiming {
-            weights_check: checked_at.saturating_sub(start),
-            capture: captured_at.saturating_sub(checked_at),
-            ..FrameTiming::default()
-        };
+        let mut timing = FrameTiming { weights_check: checked_at.saturating_sub(start), ..FrameTiming::default() };
+        let captured = self.capture(buffers, &mut now, &mut timing);
+        let inputs_crc =
+            captured.is_ok().then(|| [CRC32.checksum(&buffers.fused_rgb[..]), CRC32.checksum(&buffers.infrared[..])]);
         let outcome = captured.and_then(|()| {
             self.weights.map_err(FrameError::WeightsCorrupt)?;
             let mut workspace = Workspace {
@@ -258,40 +262,52 @@ impl<'b, 'w, V: FrameDma, I: FrameDma, const VN: usize, const IN: usize> FrameLo
                 fused_rgb: &mut buffers.fused_rgb[..],
                 orientation: &mut buffers.orientation[..],
             };
-            let estimate =
-                self.vipe.estimate_in_place(&buffers.infrared[..], &mut workspace).map_err(FrameError::Pipeline)?;
+            let (estimate, [fusion, pose]) = self
+                .vipe
+                .estimate_in_place_timed(&buffers.infrared[..], &mut workspace, &mut now)
+                .map_err(FrameError::Pipeline)?;
+            timing.fusion = fusion;
+            timing.pose = pose;
             vipe::report(&self.vipe, &workspace, estimate).map_err(FrameError::Pipeline)
         });
-        timing.estimate = now().saturating_sub(captured_at);
-        FrameResult { frame, outcome, timing }
+        FrameResult { frame, outcome, inputs_crc, timing }
     }
 
     /// Both captures, decoded and registered into `buffers.fused_rgb` and
     /// `buffers.infrared`.
-    fn capture(&mut self, buffers: &mut LoopBuffers<'_>, now: &mut impl FnMut() -> u64) -> Result<(), FrameError> {
+    fn capture(
+        &mut self,
+        buffers: &mut LoopBuffers<'_>,
+        now: &mut impl FnMut() -> u64,
+        timing: &mut FrameTiming,
+    ) -> Result<(), FrameError> {
         let scratch = as_u8_mut(&mut buffers.arena[..]);
+        let mut decode = 0u64;
+        let started = now();
         // Capture timeouts count in the low 32 bits of the clock.
-        let mut ticks = || now() as u32;
-        let visible = match self.visible.next_frame(&mut ticks) {
+        let visible = match self.visible.next_frame(|| now() as u32) {
             Ok(frame) => {
+                let t = now();
                 let rgb = scratch.get_mut(..3 * VISIBLE_WIDTH * VISIBLE_HEIGHT).ok_or(FrameError::Decode)?;
                 frame::rgb565_to_rgb888(frame.bytes(), self.config.rgb565_order, rgb)
                     .map_err(|_| FrameError::Decode)?;
-                register::register_rgb(
+                let registered = register::register_rgb(
                     &self.config.visible_map,
                     rgb,
                     VISIBLE_WIDTH,
                     VISIBLE_HEIGHT,
                     &mut buffers.fused_rgb[..],
                 )
-                .map_err(FrameError::Register)
+                .map_err(FrameError::Register);
+                decode += now().saturating_sub(t);
+                registered
             }
             Err(e) => Err(FrameError::Visible(e)),
         };
         // All the IR segments of this frame, whatever happened above.
         let mut infrared: Result<bool, FrameError> = Ok(false);
         for _ in 0..vospi::SEGMENTS {
-            match self.infrared.next_frame(&mut ticks) {
+            match self.infrared.next_frame(|| now() as u32) {
                 Ok(segment) => {
                     for packet in segment.bytes().chunks_exact(vospi::PACKET_LEN) {
                         match buffers.reassembler.push(packet) {
@@ -318,14 +334,25 @@ impl<'b, 'w, V: FrameDma, I: FrameDma, const VN: usize, const IN: usize> FrameLo
                 }
             }
         }
-        visible?;
-        if !infrared? {
-            return Err(FrameError::IrIncomplete);
-        }
-        let grey = scratch.get_mut(..IR_PIXELS).ok_or(FrameError::Decode)?;
-        ir::agc_min_max(buffers.reassembler.frame(), grey).map_err(FrameError::Ir)?;
-        register::register_grey(&self.config.infrared_map, grey, vospi::WIDTH, vospi::HEIGHT, &mut buffers.infrared[..])
+        let t = now();
+        timing.capture = t.saturating_sub(started).saturating_sub(decode);
+        let result = visible.and(infrared).and_then(|complete| {
+            if !complete {
+                return Err(FrameError::IrIncomplete);
+            }
+            let grey = scratch.get_mut(..IR_PIXELS).ok_or(FrameError::Decode)?;
+            ir::agc_min_max(buffers.reassembler.frame(), grey).map_err(FrameError::Ir)?;
+            register::register_grey(
+                &self.config.infrared_map,
+                grey,
+                vospi::WIDTH,
+                vospi::HEIGHT,
+                &mut buffers.infrared[..],
+            )
             .map_err(FrameError::Register)
+        });
+        timing.decode = decode + now().saturating_sub(t);
+        result
     }
 }
 

@@ -49,6 +49,7 @@
 extern crate std;
 
 pub mod boards;
+pub mod downlink;
 pub mod drivers;
 pub mod fixture;
 pub mod flight;

@@ -89,7 +89,7 @@ pub fn write_vipe<W: Write>(out: &mut W, result: &Result<VipeRun, PipelineError>
 /// ```text
 /// frame.<n>=pose fused_crc=0x... xy=<x>,<y> z=<z> logits_crc=0x... pmf_crc=0x... pose=<x>,<y>,<z>,<rx>,<ry>,<rz> confidence=<c>
 /// frame.<n>=error <message>
-/// frame.<n>.expected=<yes|no> instructions=<capture>,<weights check>,<estimate>
+/// frame.<n>.expected=<yes|no> instructions=<weights check>,<capture>,<decode>,<fusion>,<pose>
 /// ```
 pub fn write_frame<W: Write>(out: &mut W, result: &FrameResult, expected: bool) -> fmt::Result {
     let n = result.frame;
@@ -118,11 +118,13 @@ pub fn write_frame<W: Write>(out: &mut W, result: &FrameResult, expected: bool) 
     let t = result.timing;
     writeln!(
         out,
-        "frame.{n}.expected={} instructions={},{},{}",
+        "frame.{n}.expected={} instructions={},{},{},{},{}",
         if expected { "yes" } else { "no" },
-        t.capture,
         t.weights_check,
-        t.estimate
+        t.capture,
+        t.decode,
+        t.fusion,
+        t.pose
     )
 }
 

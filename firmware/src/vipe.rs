@@ -40,7 +40,7 @@ pub const ORIENTATION_LEN: usize = GRID.num_points();
 
 /// The CRC of the report: CRC-32/ISO-HDLC (zlib's `crc32`), as in
 /// [`crate::smoke`].
-const CRC32: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
+pub const CRC32: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
 
 /// The caller-owned buffers of one run, each exactly the size it needs.
 #[derive(Debug)]

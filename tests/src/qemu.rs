@@ -90,6 +90,9 @@ pub struct Report {
     /// The flight program's lines; `None` after `vipe=absent` (a build
     /// without a camera fixture).
     pub flight: Option<FlightLines>,
+    /// The `stack_bytes_max=` line: the stack's high-water mark, measured
+    /// by painting (`orbpose_firmware::stack`).
+    pub stack_bytes_max: Option<u64>,
 }
 
 /// The flight program's lines of a report (`orbpose_firmware::flight::run`).
@@ -100,8 +103,13 @@ pub struct FlightLines {
     /// that depends on timing, so two runs agree bit for bit exactly when
     /// these are equal.
     pub frames: Vec<String>,
-    /// Per frame: instructions of capture, weights check and estimate.
-    pub instructions: Vec<[u64; 3]>,
+    /// Per frame: instructions of the weights check, capture, decode and
+    /// registration, fusion stage, pose stage.
+    pub instructions: Vec<[u64; 5]>,
+    /// The `tc.N=` lines: what each telecommand did.
+    pub telecommands: Vec<String>,
+    /// The `tm=` lines: the downlink, one CCSDS packet each, in hex.
+    pub telemetry: Vec<String>,
     /// `flight.validate_instructions=`: validating both blobs at boot.
     pub validate_instructions: u64,
     /// The `flight.frames=` summary line.
@@ -116,7 +124,7 @@ impl FlightLines {
             .iter()
             .zip(&self.instructions)
             .filter(|(line, _)| line.contains("=pose "))
-            .map(|(_, i)| i[2])
+            .map(|(_, i)| i[3] + i[4])
             .collect()
     }
 }
@@ -224,10 +232,12 @@ pub fn parse_flight_lines(text: &str) -> Result<FlightLines, String> {
                 }
                 let counts: Result<Vec<u64>, _> = counts.split(',').map(str::parse).collect();
                 match counts.map_err(|e| format!("bad line {line:?}: {e}"))?[..] {
-                    [a, b, c] => lines.instructions.push([a, b, c]),
+                    [a, b, c, d, e] => lines.instructions.push([a, b, c, d, e]),
                     _ => return Err(format!("bad line {line:?}")),
                 }
             }
+            "tm" => lines.telemetry.push(value.to_owned()),
+            k if k.starts_with("tc.") => lines.telecommands.push(line.to_owned()),
             k if k.starts_with("frame.") => lines.frames.push(line.to_owned()),
             _ => {}
         }
@@ -250,6 +260,7 @@ pub fn parse_report(text: &str) -> Result<Report, String> {
     let mut checksum = None;
     let mut instructions = None;
     let mut vipe_absent = false;
+    let mut stack_bytes_max = None;
     for line in text.lines().map(str::trim) {
         let Some((key, value)) = line.split_once('=') else { continue };
         match key {
@@ -264,6 +275,7 @@ pub fn parse_report(text: &str) -> Result<Report, String> {
             }
             "instructions" => instructions = Some(parse_count(line, value)?),
             "vipe" if value == "absent" => vipe_absent = true,
+            "stack_bytes_max" => stack_bytes_max = Some(parse_count(line, value)?),
             "error" => return Err(format!("firmware reported an error: {value}")),
             _ => {}
         }
@@ -274,7 +286,7 @@ pub fn parse_report(text: &str) -> Result<Report, String> {
     let checksum = checksum.ok_or_else(|| missing("checksum"))?;
     let instructions = instructions.ok_or_else(|| missing("instructions"))?;
     let flight = if vipe_absent { None } else { Some(parse_flight_lines(text)?) };
-    Ok(Report { board, output, checksum, instructions, flight })
+    Ok(Report { board, output, checksum, instructions, flight, stack_bytes_max })
 }
 
 /// Runs an already built firmware ELF on `board` under
@@ -328,28 +340,38 @@ mod tests {
     #[test]
     fn parses_both_line_endings() {
         let text = format!("{SMOKE}vipe=absent\r\nresult=pass\r\n");
+        assert_eq!(parse_report(&format!("{text}stack_bytes_max=96\r\n")).unwrap().stack_bytes_max, Some(96));
         let report = parse_report(&text).unwrap();
-        let expected =
-            Report { board: "b".into(), output: vec![1, -2], checksum: 0xabcd, instructions: 42, flight: None };
+        let expected = Report {
+            board: "b".into(),
+            output: vec![1, -2],
+            checksum: 0xabcd,
+            instructions: 42,
+            flight: None,
+            stack_bytes_max: None,
+        };
         assert_eq!(report, expected);
         assert_eq!(parse_report(&text.replace("\r\n", "\n")).unwrap(), report);
     }
 
     const FLIGHT: &str = "flight.validate_instructions=7\r\nframe.0=pose fused_crc=0x00000001 xy=1,-1\r\n\
-                          frame.0.expected=yes instructions=3,4,5\r\nframe.1=error visible: truncated\r\n\
-                          frame.1.expected=yes instructions=6,0,0\r\nflight.frames=2 poses=1 expected=yes\r\n";
+                          frame.0.expected=yes instructions=1,2,3,4,5\r\ntm=0a0b\r\ntc.1=mode diagnostic\r\n\
+                          frame.1=error visible: truncated\r\nframe.1.expected=yes instructions=0,6,0,0,0\r\n\
+                          flight.frames=2 poses=1 expected=yes\r\n";
 
     #[test]
     fn parses_flight_lines() {
         let report = parse_report(&format!("{SMOKE}{FLIGHT}result=pass\r\n")).unwrap();
         let expected = FlightLines {
             frames: vec!["frame.0=pose fused_crc=0x00000001 xy=1,-1".into(), "frame.1=error visible: truncated".into()],
-            instructions: vec![[3, 4, 5], [6, 0, 0]],
+            instructions: vec![[1, 2, 3, 4, 5], [0, 6, 0, 0, 0]],
+            telecommands: vec!["tc.1=mode diagnostic".into()],
+            telemetry: vec!["0a0b".into()],
             validate_instructions: 7,
             summary: "flight.frames=2 poses=1 expected=yes".into(),
         };
         assert_eq!(report.flight.as_ref(), Some(&expected));
-        assert_eq!(expected.estimate_instructions(), vec![5]);
+        assert_eq!(expected.estimate_instructions(), vec![9]);
     }
 
     #[test]

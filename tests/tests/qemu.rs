@@ -23,6 +23,7 @@
 use std::sync::OnceLock;
 use std::time::Instant;
 
+use orbpose_core::telemetry::{OnboardTime, StageCycles, Telemetry, TelemetryPacket, decode_telemetry};
 use orbpose_firmware::smoke;
 use orbpose_tests::fixture::{CameraFixture, camera_fixture};
 use orbpose_tests::qemu::{self, Board, FlightLines};
@@ -56,6 +57,28 @@ fn host_flight() -> &'static FlightLines {
     })
 }
 
+/// The downlink's packets, decoded, with time and stage costs zeroed.
+fn untimed(lines: &[String]) -> Vec<TelemetryPacket> {
+    lines
+        .iter()
+        .map(|hex| {
+            let bytes: Vec<u8> = (0..hex.len())
+                .step_by(2)
+                .map(|i| u8::from_str_radix(hex.get(i..i + 2).unwrap_or("zz"), 16).expect("hex telemetry"))
+                .collect();
+            let (mut packet, n) = decode_telemetry(&bytes).expect("a telemetry packet");
+            assert_eq!(n, bytes.len(), "trailing bytes after a packet");
+            packet.header.time = OnboardTime::default();
+            match &mut packet.telemetry {
+                Telemetry::Pose(p) => p.cycles = StageCycles::default(),
+                Telemetry::Diagnostics(d) => d.cycles = StageCycles::default(),
+                Telemetry::WeightsCheck(_) => {}
+            }
+            packet
+        })
+        .collect()
+}
+
 fn check_board(board: &Board) {
     let host = match smoke::run() {
         Ok(host) => host,
@@ -73,7 +96,7 @@ fn check_board(board: &Board) {
     let estimates = flight.estimate_instructions();
     println!(
         "{}: smoke instructions={} checksum={:#010x} (host {:#010x}); validating both blobs {} instructions; \
-         estimate per frame {:?}; per-frame (capture, weights check, estimate) {:?}; QEMU wall {:.2} s",
+         networks per frame {:?}; per-frame (weights check, capture, decode, fusion, pose) {:?}; QEMU wall {:.2} s",
         board.name,
         report.instructions,
         report.checksum,
@@ -89,6 +112,12 @@ fn check_board(board: &Board) {
     assert!(report.instructions > 0, "{}: no smoke instructions counted", board.name);
     assert_eq!(flight.frames, host_flight.frames, "{}: frame results differ from the host's", board.name);
     assert_eq!(flight.summary, host_flight.summary, "{}: flight summary differs from the host's", board.name);
+    assert_eq!(flight.telecommands, host_flight.telecommands, "{}: telecommands handled differently", board.name);
+    // The downlink: the same packets but for the on-board time and the
+    // stage costs, which count instructions on a board and calls here.
+    let (board_tm, host_tm) = (untimed(&flight.telemetry), untimed(&host_flight.telemetry));
+    assert_eq!(board_tm.len(), 11, "{}: {} telemetry packets", board.name, board_tm.len());
+    assert_eq!(board_tm, host_tm, "{}: telemetry differs from the host's", board.name);
     assert!(estimates.len() == 3 && estimates.iter().all(|&n| n > 0), "{}: estimates {estimates:?}", board.name);
     assert!(flight.validate_instructions > 0, "{}: no validation instructions counted", board.name);
 }

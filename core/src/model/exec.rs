@@ -95,6 +95,20 @@ fn stored_u32(blob: &[u8], at: usize) -> Result<u32, ModelError> {
 /// [`ModelError::Length`], [`ModelError::HeaderCrc`] or
 /// [`ModelError::BlobCrc`] if anything changed.
 pub fn verify_blob(blob: &[u8]) -> Result<BlobIntegrity, ModelError> {
+    let [stored, computed] = blob_crcs(blob)?;
+    if stored != computed {
+        return Err(ModelError::BlobCrc);
+    }
+    Ok(BlobIntegrity { crc: stored, len: blob.len() })
+}
+
+/// The whole-blob CRC-32 a blob stores and the one its bytes have now
+/// (volatile reads), for a report that shows both; see [`verify_blob`].
+///
+/// # Errors
+/// [`ModelError::Length`] if the length field no longer matches,
+/// [`ModelError::HeaderCrc`] if the header changed.
+pub fn blob_crcs(blob: &[u8]) -> Result<[u32; 2], ModelError> {
     let len = blob.len();
     if len < blob::HEADER_LEN + 4 || stored_u32(blob, 36)? as usize != len {
         return Err(ModelError::Length);
@@ -102,11 +116,7 @@ pub fn verify_blob(blob: &[u8]) -> Result<BlobIntegrity, ModelError> {
     if volatile_crc(blob.get(..44).ok_or(ModelError::Length)?) != stored_u32(blob, 44)? {
         return Err(ModelError::HeaderCrc);
     }
-    let crc = stored_u32(blob, len - 4)?;
-    if volatile_crc(blob.get(..len - 4).ok_or(ModelError::Length)?) != crc {
-        return Err(ModelError::BlobCrc);
-    }
-    Ok(BlobIntegrity { crc, len })
+    Ok([stored_u32(blob, len - 4)?, volatile_crc(blob.get(..len - 4).ok_or(ModelError::Length)?)])
 }
 
 /// A blob proven to fit its description: evaluation needs no further

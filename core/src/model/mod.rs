@@ -17,7 +17,7 @@ pub mod vipe;
 
 pub use arch::{Arch, ArchError, Fused, Layer, Op, TensorId};
 pub use blob::ModelError;
-pub use exec::{BlobIntegrity, TensorQuant, ValidatedModel, verify_blob};
+pub use exec::{BlobIntegrity, TensorQuant, ValidatedModel, blob_crcs, verify_blob};
 pub use plan::Plan;
 
 /// Every description this build knows: the VIPE defaults, the paper's

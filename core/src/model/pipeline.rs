@@ -210,6 +210,22 @@ impl<'a> Vipe<'a> {
     /// # Errors
     /// As [`Self::estimate`].
     pub fn estimate_in_place(&self, infrared: &[u8], ws: &mut Workspace<'_>) -> Result<PoseEstimate, PipelineError> {
+        self.estimate_in_place_timed(infrared, ws, || 0).map(|(estimate, _)| estimate)
+    }
+
+    /// [`Self::estimate_in_place`], reading `now` (any monotonic count:
+    /// cycles, instructions retired) around each network: also returns what
+    /// the fusion stage (HSV, fusion network, recombination) and the pose
+    /// stage (pose network, orientation decode) cost.
+    ///
+    /// # Errors
+    /// As [`Self::estimate`].
+    pub fn estimate_in_place_timed(
+        &self,
+        infrared: &[u8],
+        ws: &mut Workspace<'_>,
+        mut now: impl FnMut() -> u64,
+    ) -> Result<(PoseEstimate, [u64; 2]), PipelineError> {
         let n = self.pixels();
         if infrared.len() != n
             || ws.fused_value.len() != n
@@ -218,6 +234,7 @@ impl<'a> Vipe<'a> {
         {
             return Err(PipelineError::Shape);
         }
+        let start = now();
         if let Some(fusion) = &self.fusion {
             color::rgb_to_value(ws.fused_rgb, ws.fused_value)?;
             let input = fusion.input_mut(ws.arena)?;
@@ -236,12 +253,15 @@ impl<'a> Vipe<'a> {
             }
             color::replace_value(ws.fused_rgb, ws.fused_value)?;
         }
+        let fused = now();
         let input = self.pose.input_mut(ws.arena)?;
         for (q, &p) in input.iter_mut().zip(ws.fused_rgb.iter()) {
             *q = centre(p);
         }
         self.pose.run(ws.arena)?;
-        self.decode(ws)
+        let estimate = self.decode(ws)?;
+        let done = now();
+        Ok((estimate, [fused.saturating_sub(start), done.saturating_sub(fused)]))
     }
 
     /// The pose network's raw outputs after [`Self::estimate`].

@@ -20,7 +20,7 @@
 //! |---|---|---|
 //! | 0 | 4 | frame counter, `u32` |
 //! | 4 | 1 | [`Mode`] |
-//! | 5 | 2 | [`StatusFlags`] (bits 10..15 reserved, 0) |
+//! | 5 | 2 | [`StatusFlags`] (bits 12..15 reserved, 0) |
 //! | 7 | 12 | position x, y, z: `i32` millimetres, camera frame ([`FixedPose`]) |
 //! | 19 | 12 | Euler angles rx, ry, rz: `i32` microradians ([`crate::pose`] convention) |
 //! | 31 | 2 | confidence, `u16`, 65535 = 1 ([`quantize_confidence`]) |
@@ -116,12 +116,16 @@ impl StatusFlags {
     pub const PIPELINE_ERROR: Self = Self(1 << 8);
     /// The last weights check found a blob whose CRC-32 does not match.
     pub const WEIGHTS_CRC_MISMATCH: Self = Self(1 << 9);
+    /// The visible link reported a bus or sync fault.
+    pub const VISIBLE_FAULT: Self = Self(1 << 10);
+    /// The IR link reported a bus or sync fault.
+    pub const INFRARED_FAULT: Self = Self(1 << 11);
 
     /// Every defined bit; the others are reserved and must be 0.
-    const DEFINED: u16 = (1 << 10) - 1;
+    const DEFINED: u16 = (1 << 12) - 1;
 
     /// The names of the bits, lowest first.
-    const NAMES: [&'static str; 10] = [
+    const NAMES: [&'static str; 12] = [
         "visible-truncated",
         "visible-dma-stall",
         "visible-overrun",
@@ -132,6 +136,8 @@ impl StatusFlags {
         "vospi-sequence",
         "pipeline-error",
         "weights-crc-mismatch",
+        "visible-fault",
+        "infrared-fault",
     ];
 
     /// The flags `bits`, if no reserved bit is set.
@@ -975,7 +981,7 @@ mod tests {
         assert_eq!(with(&|b| b[8] = 2), Err(DecodeError::UnknownMessage { service: 200, subtype: 2 }));
         assert_eq!(with(&|b| b[8] = 4), Err(DecodeError::BadLength)); // pose-sized diagnostics
         assert_eq!(with(&|b| b[19 + 4] = 3), Err(DecodeError::BadArgument)); // mode 3
-        assert_eq!(with(&|b| b[19 + 5] = 0x04), Err(DecodeError::BadArgument)); // reserved status bit 10
+        assert_eq!(with(&|b| b[19 + 5] = 0x10), Err(DecodeError::BadArgument)); // reserved status bit 12
         // Length field beyond any packet, or short of the smallest.
         for data_len in [0u16, 13, 14, 88, 0xFFFF] {
             let mut bytes = good.clone();

@@ -31,10 +31,14 @@ mod board {
 
     use cortex_m_rt::{ExceptionFrame, entry, exception};
     use orbpose_firmware::boards::mps2_an500::{self, Console, InstructionCounter};
-    use orbpose_firmware::{flight, program};
+    use orbpose_firmware::{flight, program, stack};
 
     #[entry]
     fn main() -> ! {
+        let (bottom, top) = mps2_an500::stack_region();
+        // SAFETY: the linker script's stack region, painted below this
+        // frame before anything else runs.
+        unsafe { stack::paint(bottom, top) };
         let Some(peripherals) = cortex_m::Peripherals::take() else {
             let _ = writeln!(Console::stderr(), "error=core peripherals already taken");
             mps2_an500::exit(false);
@@ -43,6 +47,9 @@ mod board {
         let pass = program::run(&mut Console::stdout(), mps2_an500::BOARD, flight::take_static_buffers(), || {
             counter.instructions()
         });
+        // SAFETY: the region `paint` painted, readable RAM.
+        let used = unsafe { stack::high_water(bottom, top) };
+        let _ = writeln!(Console::stdout(), "stack_bytes_max={used}");
         mps2_an500::exit(pass);
     }
 

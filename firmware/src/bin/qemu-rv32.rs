@@ -32,7 +32,7 @@ mod board {
     use core::panic::PanicInfo;
 
     use orbpose_firmware::boards::qemu_virt::{self, Uart};
-    use orbpose_firmware::{flight, program};
+    use orbpose_firmware::{flight, program, stack};
     use riscv::register::{mcause, mepc, mtval};
 
     /// Exit status of a failed smoke or VIPE run.
@@ -44,8 +44,15 @@ mod board {
 
     #[riscv_rt::entry]
     fn main() -> ! {
+        let (bottom, top) = qemu_virt::stack_region();
+        // SAFETY: the linker script's stack region, painted below this
+        // frame before anything else runs.
+        unsafe { stack::paint(bottom, top) };
         let pass =
             program::run(&mut Uart, qemu_virt::BOARD, flight::take_static_buffers(), qemu_virt::instructions_retired);
+        // SAFETY: the region `paint` painted, readable RAM.
+        let used = unsafe { stack::high_water(bottom, top) };
+        let _ = writeln!(Uart, "stack_bytes_max={used}");
         qemu_virt::exit(if pass { 0 } else { EXIT_RUN_FAILED });
     }
 

@@ -143,3 +143,17 @@ pub fn exit(success: bool) -> ! {
         cortex_m::asm::wfi();
     }
 }
+
+unsafe extern "C" {
+    /// Bottom of the stack (cortex-m-rt's linker script: the end of
+    /// `.bss`/`.uninit`).
+    static mut _stack_end: u32;
+    /// Top of the stack (the end of RAM).
+    static mut _stack_start: u32;
+}
+
+/// The stack region `[bottom, top)` from cortex-m-rt's linker symbols.
+#[must_use]
+pub fn stack_region() -> (*mut u32, *mut u32) {
+    (core::ptr::addr_of_mut!(_stack_end), core::ptr::addr_of_mut!(_stack_start))
+}

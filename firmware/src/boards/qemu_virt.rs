@@ -76,3 +76,16 @@ pub fn exit(code: u16) -> ! {
         riscv::asm::wfi();
     }
 }
+
+unsafe extern "C" {
+    /// Bottom of the stack (riscv-rt's linker script: the start of `.stack`).
+    static mut __estack: u32;
+    /// Top of the stack.
+    static mut _stack_start: u32;
+}
+
+/// The stack region `[bottom, top)` from riscv-rt's linker symbols.
+#[must_use]
+pub fn stack_region() -> (*mut u32, *mut u32) {
+    (core::ptr::addr_of_mut!(__estack), core::ptr::addr_of_mut!(_stack_start))
+}

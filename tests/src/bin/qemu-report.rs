@@ -1,0 +1,152 @@
+//! `qemu-report`: builds a QEMU board's flight firmware with the camera
+//! fixture, runs it, and reports what it computed and what it cost.
+//!
+//! ```text
+//! cargo run -p orbpose-tests --release --bin qemu-report -- --target m7|rv32 [--json]
+//! ```
+//!
+//! The JSON has `target`, `frames` (every scripted frame: its outcome, its
+//! pose when it has one, and its instructions by stage), `pose` (the poses,
+//! in frame order), `instructions_per_frame` (mean over the frames with a
+//! pose, all stages), `text_bytes`, `rodata_bytes`, `data_bytes`,
+//! `bss_bytes` (from the ELF's section headers), `stack_bytes_max` (the
+//! stack's high-water mark, measured by painting) and `static_ram_bytes`
+//! (`.data` + `.bss` + stack). Exits 1 with a one-line error when the build
+//! or the run fails.
+
+use std::path::Path;
+use std::process::ExitCode;
+
+use clap::{Parser, ValueEnum};
+use object::{Object, ObjectSection};
+use orbpose_tests::fixture::camera_fixture;
+use orbpose_tests::qemu::{self, Board, BoardRun};
+use serde_json::{Value, json};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Target {
+    /// QEMU mps2-an500 (Cortex-M7).
+    M7,
+    /// QEMU virt (RV32IMAC).
+    Rv32,
+}
+
+/// Runs a QEMU board's flight firmware and reports its results and costs.
+#[derive(Debug, Parser)]
+#[command(name = "qemu-report")]
+struct Args {
+    /// The board.
+    #[arg(long, value_enum)]
+    target: Target,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Bytes of the ELF sections whose names start with each prefix.
+fn section_sizes(elf: &Path) -> Result<[u64; 4], String> {
+    let bytes = std::fs::read(elf).map_err(|e| format!("cannot read {}: {e}", elf.display()))?;
+    let file = object::File::parse(&*bytes).map_err(|e| format!("{}: {e}", elf.display()))?;
+    let mut sizes = [0u64; 4];
+    for section in file.sections() {
+        let name = section.name().unwrap_or("");
+        let slot = match name {
+            n if n.starts_with(".text") || n == ".vector_table" || n == ".init" || n == ".trap" => 0,
+            n if n.starts_with(".rodata") || n.starts_with(".srodata") => 1,
+            n if n.starts_with(".data") || n.starts_with(".sdata") => 2,
+            n if n.starts_with(".bss") || n.starts_with(".sbss") || n == ".uninit" => 3,
+            _ => continue,
+        };
+        sizes[slot] += section.size();
+    }
+    Ok(sizes)
+}
+
+/// `x,y,z,rx,ry,rz` of a `frame.N=pose ... pose=...` line.
+fn pose_of(line: &str) -> Option<Vec<f64>> {
+    let values = line.split_whitespace().find_map(|field| field.strip_prefix("pose="))?;
+    values.split(',').map(|v| v.parse().ok()).collect()
+}
+
+fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
+    let flight = run.report.flight.as_ref().ok_or("the firmware ran without the camera fixture")?;
+    let [text, rodata, data, bss] = section_sizes(&run.elf)?;
+    let stack = run.report.stack_bytes_max.ok_or("no stack_bytes_max= line")?;
+    let mut frames = Vec::new();
+    let mut poses = Vec::new();
+    let mut totals = Vec::new();
+    for (line, cost) in flight.frames.iter().zip(&flight.instructions) {
+        let (key, outcome) = line.split_once('=').unwrap_or((line, ""));
+        let pose = pose_of(line);
+        if let Some(p) = &pose {
+            poses.push(json!({
+                "x_m": p[0], "y_m": p[1], "z_m": p[2], "rx_rad": p[3], "ry_rad": p[4], "rz_rad": p[5]
+            }));
+            totals.push(cost.iter().sum::<u64>());
+        }
+        let [weights_check, capture, decode, fusion, pose_stage] = *cost;
+        frames.push(json!({
+            "frame": key.trim_start_matches("frame."),
+            "outcome": if pose.is_some() { "pose".to_owned() } else { outcome.trim_start_matches("error ").to_owned() },
+            "instructions": {
+                "weights_check": weights_check, "capture": capture, "decode": decode,
+                "fusion": fusion, "pose": pose_stage,
+            },
+        }));
+    }
+    let per_frame = if totals.is_empty() { 0 } else { totals.iter().sum::<u64>() / totals.len() as u64 };
+    Ok(json!({
+        "target": board.target,
+        "board": board.name,
+        "frames": frames,
+        "pose": poses,
+        "instructions_per_frame": per_frame,
+        "validate_instructions": flight.validate_instructions,
+        "text_bytes": text,
+        "rodata_bytes": rodata,
+        "data_bytes": data,
+        "bss_bytes": bss,
+        "stack_bytes_max": stack,
+        "static_ram_bytes": data + bss + stack,
+        "flash_bytes": text + rodata + data,
+        "summary": flight.summary,
+    }))
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let board = match args.target {
+        Target::M7 => qemu::MPS2_AN500,
+        Target::Rv32 => qemu::VIRT_RV32,
+    };
+    let result = camera_fixture()
+        .and_then(|fixture| qemu::run_board(&board, &fixture.env()))
+        .and_then(|run| report(&board, &run));
+    match result {
+        Ok(value) if args.json => {
+            println!("{value}");
+            ExitCode::SUCCESS
+        }
+        Ok(value) => {
+            println!(
+                "{} ({}): {} poses, {} instructions a frame; text {} B, rodata {} B, data {} B, bss {} B, stack {} B \
+                 (static RAM {} B)",
+                board.name,
+                board.target,
+                value["pose"].as_array().map_or(0, Vec::len),
+                value["instructions_per_frame"],
+                value["text_bytes"],
+                value["rodata_bytes"],
+                value["data_bytes"],
+                value["bss_bytes"],
+                value["stack_bytes_max"],
+                value["static_ram_bytes"]
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("qemu-report: {}", e.lines().next().unwrap_or(""));
+            ExitCode::FAILURE
+        }
+    }
+}
