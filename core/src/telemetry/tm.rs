@@ -1056,8 +1056,8 @@ mod tests {
         let flags = StatusFlags::VISIBLE_TRUNCATED | StatusFlags::WEIGHTS_CRC_MISMATCH;
         assert_eq!(flags.to_string(), "visible-truncated|weights-crc-mismatch");
         assert_eq!(StatusFlags::OK.to_string(), "ok");
-        assert_eq!(StatusFlags::from_bits(0x03FF).map(StatusFlags::bits), Some(0x03FF));
-        assert_eq!(StatusFlags::from_bits(0x0400), None);
+        assert_eq!(StatusFlags::from_bits(0x0FFF).map(StatusFlags::bits), Some(0x0FFF));
+        assert_eq!(StatusFlags::from_bits(0x1000), None);
         assert_eq!(StatusFlags::from_vospi_error(VospiError::Segment), StatusFlags::VOSPI_SEQUENCE);
         assert_eq!(StatusFlags::from_vospi_error(VospiError::Length), StatusFlags::INFRARED_TRUNCATED);
         assert_eq!(StatusFlags::NAMES.len(), StatusFlags::DEFINED.count_ones() as usize);
