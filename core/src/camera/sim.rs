@@ -55,6 +55,7 @@ pub struct SimulatedDma<'a> {
     next_entry: usize,
     state: State,
     transfers: u32,
+    completed: Option<usize>,
 }
 
 impl<'a> SimulatedDma<'a> {
@@ -70,6 +71,7 @@ impl<'a> SimulatedDma<'a> {
             next_entry: 0,
             state: State::Stopped,
             transfers: 0,
+            completed: None,
         }
     }
 
@@ -77,6 +79,13 @@ impl<'a> SimulatedDma<'a> {
     #[must_use]
     pub const fn transfers(&self) -> u32 {
         self.transfers
+    }
+
+    /// Index of the schedule entry whose transfer last reported
+    /// [`DmaEvent::FrameEnd`].
+    #[must_use]
+    pub const fn completed_entry(&self) -> Option<usize> {
+        self.completed
     }
 
     /// Index of the schedule entry the next armed transfer takes.
@@ -146,6 +155,7 @@ unsafe impl FrameDma for SimulatedDma<'_> {
         let written = written + n;
         self.state = State::Armed { ptr, len, entry, written, idle: 0 };
         if written >= end_at {
+            self.completed = Some(entry);
             return self.end(DmaEvent::FrameEnd { bytes: written });
         }
         DmaEvent::Receiving { bytes: written }
