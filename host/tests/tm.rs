@@ -155,3 +155,20 @@ fn a_clean_hex_stream_exits_zero() {
     let (ok, _, err) = orbpose(&["tm", "decode", path("missing.bin").to_str().unwrap()]);
     assert!(!ok && err.contains("cannot read"), "{err}");
 }
+
+#[test]
+fn a_board_console_log_is_read_by_its_tm_lines() {
+    let (bytes, starts) = stream(&[pose(3), pose(4)]);
+    let mut text = String::from("board=mps2-an500\nframe.3=pose fused_crc=0x00000001\n");
+    for (k, &start) in starts.iter().enumerate() {
+        let end = starts.get(k + 1).copied().unwrap_or(bytes.len());
+        let hex: String = bytes[start..end].iter().map(|b| format!("{b:02x}")).collect();
+        text.push_str(&format!("tm={hex}\nframe.{k}.expected=yes instructions=1,2,3,4,5\n"));
+    }
+    text.push_str("result=pass\n");
+    let file = path("console.log");
+    std::fs::write(&file, text).unwrap();
+    let (ok, out, err) = orbpose(&["tm", "decode", "--hex", file.to_str().unwrap()]);
+    assert!(ok, "{out}\n{err}");
+    assert_eq!(out.lines().last(), Some("2 packets, 0 bad"), "{out}");
+}

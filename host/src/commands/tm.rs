@@ -4,7 +4,8 @@
 //! FILE is telemetry packets back to back, as a board downlinks them: raw
 //! bytes, or with `--hex` a text file of hex lines (whitespace inside a line
 //! is ignored, blank lines and lines starting with `#` are skipped; the
-//! bytes of all lines form one stream). The walk is core's
+//! bytes of all lines form one stream; in a board's console log, which has
+//! `tm=<hex>` lines among others, only those are read). The walk is core's
 //! [`TelemetryStream`], the same code the `telemetry` fuzz target runs:
 //!
 //! - every valid packet prints one line on stdout: `offset=O len=L` and the
@@ -106,8 +107,17 @@ fn read_stream(path: &Path, hex: bool) -> Result<Vec<u8>, String> {
         return std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()));
     }
     let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    // A board's console log (the QEMU bins print `tm=<hex>` among their
+    // other lines): its `tm=` lines only.
+    let board_log = text.lines().any(|l| l.trim_start().starts_with("tm="));
     let mut bytes = Vec::new();
     for (number, line) in text.lines().enumerate() {
+        let line = line.trim_start();
+        let line = match line.strip_prefix("tm=") {
+            Some(hex) => hex,
+            None if board_log => continue,
+            None => line,
+        };
         let digits: Vec<u8> = line.bytes().filter(|b| !b.is_ascii_whitespace()).collect();
         if digits.is_empty() || digits.first() == Some(&b'#') {
             continue;
