@@ -32,10 +32,16 @@ mkdir -p "$work" weights/blobs
 "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train" --epochs "$pose_epochs" \
     --lr "$pose_lr" --out "$work/pose.safetensors" --resume
 
-"${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$work/fusion.safetensors" --calibration "$work/train" \
+# The float checkpoints ship beside the blobs (the float column of the
+# evaluation, and what the blobs were quantised from).
+mkdir -p weights/checkpoints
+cp "$work/fusion.safetensors" weights/checkpoints/vipe-fusion.safetensors
+cp "$work/pose.safetensors" weights/checkpoints/vipe-pose.safetensors
+ckpt=weights/checkpoints
+"${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$ckpt/vipe-fusion.safetensors" --calibration "$work/train" \
     --out weights/blobs/vipe-fusion.blob
-"${orbpose[@]}" quantize --model vipe-pose --checkpoint "$work/pose.safetensors" --calibration "$work/train" \
-    --fusion "$work/fusion.safetensors" --out weights/blobs/vipe-pose.blob
+"${orbpose[@]}" quantize --model vipe-pose --checkpoint "$ckpt/vipe-pose.safetensors" --calibration "$work/train" \
+    --fusion "$ckpt/vipe-fusion.safetensors" --out weights/blobs/vipe-pose.blob
 # The figures the accuracy regression test holds the shipped weights to.
 [ -f "$work/render64/manifest.json" ] || "${orbpose[@]}" render --out "$work/render64" --split test --seed 3 --count 64 \
     --downscale 4 --quiet
@@ -43,4 +49,10 @@ blobs=(--fusion-blob weights/blobs/vipe-fusion.blob --pose-blob weights/blobs/vi
 "${orbpose[@]}" eval --data "$work/test" "${blobs[@]}" --json >weights/blobs/vipe-eval-test.json
 "${orbpose[@]}" eval --data data/samples "${blobs[@]}" --json >weights/blobs/vipe-eval-samples.json
 "${orbpose[@]}" eval --data "$work/render64" "${blobs[@]}" --json >weights/blobs/vipe-eval-render64.json
+# The same test pairs in float, and the dark scene (BVPE-Dark) in int8.
+"${orbpose[@]}" eval --data "$work/test" --precision float --fusion-checkpoint "$ckpt/vipe-fusion.safetensors" \
+    --pose-checkpoint "$ckpt/vipe-pose.safetensors" --json >weights/blobs/vipe-eval-test-float.json
+[ -f "$work/dark/manifest.json" ] || "${orbpose[@]}" render --out "$work/dark" --split test --seed 2 \
+    --condition dark-scene --downscale 4 --quiet
+"${orbpose[@]}" eval --data "$work/dark" "${blobs[@]}" --json >weights/blobs/vipe-eval-dark.json
 "${orbpose[@]}" eval --data "$work/test" "${blobs[@]}"

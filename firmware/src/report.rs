@@ -2,39 +2,38 @@
 //!
 //! The QEMU tests (`orbpose-tests`) parse these lines, so their form is an
 //! interface. A board prints the smoke lines ([`write_smoke`]), then the
-//! VIPE lines ([`write_vipe`], or `vipe=absent` from [`write_vipe_absent`]
-//! when the build embedded no fixture), then the result ([`write_result`]):
+//! flight program's lines (`crate::flight::run`: the validation cost, per
+//! frame [`write_frame`]'s two lines and its telemetry, the telecommand
+//! lines, a summary), or `vipe=absent` ([`write_vipe_absent`]) when the
+//! build embedded no camera fixture, then the result ([`write_result`]):
 //!
 //! ```text
 //! board=<name>
 //! output=<o0>,<o1>,...,<o9>
 //! checksum=0x<crc32, 8 lower-case hex digits>
 //! instructions=<decimal count of the smoke::run call>
-//! vipe.fused_crc=0x<crc32 of the fused V image>
-//! vipe.xy=<raw int8 x>,<raw int8 y>
-//! vipe.z=<raw int8 z>
-//! vipe.logits_crc=0x<crc32 of the raw orientation logits>
-//! vipe.pmf_crc=0x<crc32 of the orientation PMF, f32 little-endian>
-//! vipe.pose=<x>,<y>,<z>,<rx>,<ry>,<rz>
-//! vipe.confidence=<confidence>
-//! vipe.validate_instructions=<decimal count of validating both blobs>
-//! vipe.instructions=<decimal count of the estimate on the frame pair>
+//! flight.validate_instructions=<validating both blobs>
+//! frame.0=pose fused_crc=0x... xy=<x>,<y> z=<z> logits_crc=0x... pmf_crc=0x... pose=<x>,<y>,<z>,<rx>,<ry>,<rz> confidence=<c>
+//! frame.0.expected=yes instructions=<weights check>,<capture>,<decode>,<fusion>,<pose>
+//! tm=<hex of a CCSDS telemetry packet>
+//! tc.2=report
+//! frame.1=error visible: frame truncated after 32000 bytes
+//! ...
+//! flight.frames=7 poses=3 ... expected=yes
 //! result=pass
 //! ```
 //!
 //! Pose and confidence are `f32` in Rust's `{}` form, the shortest text that
 //! reads back as the same value, so equal text means equal bits on every
-//! target. A failed run replaces its value lines by `error=<message>` (the
-//! smoke one), `error=vipe: <message>` (the VIPE one), and the last line is
-//! then `result=fail`.
+//! target. A failed smoke run replaces its value lines by `error=<message>`,
+//! a flight program that cannot start prints `error=flight: <message>`, and
+//! the last line is then `result=fail`.
 
 use core::fmt::{self, Write};
 
 use crate::frame_loop::FrameResult;
 use crate::smoke::SmokeOutput;
-use crate::vipe::VipeRun;
 use orbpose_core::KernelError;
-use orbpose_core::model::pipeline::PipelineError;
 
 /// Writes the smoke lines of one run on `board` that took `instructions`.
 pub fn write_smoke<W: Write>(
@@ -59,28 +58,6 @@ pub fn write_smoke<W: Write>(
         Err(error) => writeln!(out, "error={error}")?,
     }
     writeln!(out, "instructions={instructions}")
-}
-
-/// Writes the VIPE lines of one pipeline run.
-pub fn write_vipe<W: Write>(out: &mut W, result: &Result<VipeRun, PipelineError>) -> fmt::Result {
-    let run = match result {
-        Ok(run) => run,
-        Err(error) => return writeln!(out, "error=vipe: {error}"),
-    };
-    let report = &run.report;
-    writeln!(out, "vipe.fused_crc=0x{:08x}", report.fused_crc)?;
-    let [x, y] = report.xy;
-    writeln!(out, "vipe.xy={x},{y}")?;
-    writeln!(out, "vipe.z={}", report.z)?;
-    writeln!(out, "vipe.logits_crc=0x{:08x}", report.logits_crc)?;
-    writeln!(out, "vipe.pmf_crc=0x{:08x}", report.pmf_crc)?;
-    let pose = &report.estimate.pose;
-    let [tx, ty, tz] = pose.translation;
-    let e = pose.euler;
-    writeln!(out, "vipe.pose={tx},{ty},{tz},{},{},{}", e.rx, e.ry, e.rz)?;
-    writeln!(out, "vipe.confidence={}", report.estimate.confidence)?;
-    writeln!(out, "vipe.validate_instructions={}", run.instructions.validate)?;
-    writeln!(out, "vipe.instructions={}", run.instructions.estimate)
 }
 
 /// Writes one frame of the flight program: the result line (bit-exact
@@ -141,8 +118,9 @@ pub fn write_result<W: Write>(out: &mut W, pass: bool) -> fmt::Result {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vipe::{VipeInstructions, VipeReport};
-    use orbpose_core::model::pipeline::PoseEstimate;
+    use crate::frame_loop::{FrameError, FrameTiming};
+    use crate::vipe::VipeReport;
+    use orbpose_core::model::pipeline::{PipelineError, PoseEstimate};
     use orbpose_core::orientation::OrientationError;
     use orbpose_core::pose::{Euler, Pose};
     use std::string::String;
@@ -166,28 +144,31 @@ mod tests {
     }
 
     #[test]
-    fn vipe_lines() -> Result<(), fmt::Error> {
+    fn frame_lines() -> Result<(), fmt::Error> {
         let estimate = PoseEstimate {
             pose: Pose { translation: [0.1, -0.25, 3.0], euler: Euler { rx: -0.0, ry: 1.0e-7, rz: 1.234_567_9 } },
             confidence: 0.5,
         };
         let report =
             VipeReport { fused_crc: 0x1234, xy: [-128, 7], z: 0, logits_crc: 0xDEAD_BEEF, pmf_crc: 0xF, estimate };
-        let run = VipeRun { report, instructions: VipeInstructions { validate: 10, estimate: 20 } };
+        let timing = FrameTiming { weights_check: 1, capture: 2, decode: 3, fusion: 4, pose: 5 };
+        let result = FrameResult { frame: 3, outcome: Ok(report), inputs_crc: Some([1, 2]), timing };
         let mut text = String::new();
-        write_vipe(&mut text, &Ok(run))?;
+        write_frame(&mut text, &result, true)?;
         assert_eq!(
             text,
-            "vipe.fused_crc=0x00001234\nvipe.xy=-128,7\nvipe.z=0\nvipe.logits_crc=0xdeadbeef\nvipe.pmf_crc=0x0000000f\n\
-             vipe.pose=0.1,-0.25,3,-0,0.0000001,1.2345679\nvipe.confidence=0.5\n\
-             vipe.validate_instructions=10\nvipe.instructions=20\n"
+            "frame.3=pose fused_crc=0x00001234 xy=-128,7 z=0 logits_crc=0xdeadbeef pmf_crc=0x0000000f \
+             pose=0.1,-0.25,3,-0,0.0000001,1.2345679 confidence=0.5\n\
+             frame.3.expected=yes instructions=1,2,3,4,5\n"
         );
+        let failed = FrameResult {
+            outcome: Err(FrameError::Pipeline(PipelineError::Orientation(OrientationError::NoMeanDirection))),
+            ..result
+        };
         let mut text = String::new();
-        write_vipe(&mut text, &Err(PipelineError::Shape))?;
-        assert_eq!(text, "error=vipe: networks or images have mismatched shapes\n");
-        let mut text = String::new();
-        write_vipe(&mut text, &Err(PipelineError::Orientation(OrientationError::NoMeanDirection)))?;
-        assert!(text.starts_with("error=vipe: orientation: "));
+        write_frame(&mut text, &failed, false)?;
+        assert!(text.starts_with("frame.3=error pipeline: orientation: "), "{text}");
+        assert!(text.ends_with("frame.3.expected=no instructions=1,2,3,4,5\n"), "{text}");
         let mut text = String::new();
         write_vipe_absent(&mut text)?;
         assert_eq!(text, "vipe=absent\n");

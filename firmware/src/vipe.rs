@@ -4,8 +4,9 @@
 //! [`Vipe::estimate`] on a visible + infrared pair at the network grid and
 //! condenses what came out into a [`VipeReport`]: CRCs of the fused V image,
 //! of the orientation logits and of their softmax, the raw XY and Z int8
-//! values, and the decoded pose. The board bins and the host tests call exactly this code,
-//! so equal reports prove that a board computes, bit for bit, what the host
+//! values, and the decoded pose. [`report`] is that condensation alone: the
+//! frame loop (`crate::frame_loop`) uses it on every frame, and equal
+//! reports prove that a board computes, bit for bit, what the host
 //! computes.
 //!
 //! Every buffer is the caller's ([`VipeBuffers`], sized by the constants
@@ -98,27 +99,6 @@ pub struct VipeReport {
     pub estimate: PoseEstimate,
 }
 
-/// Instructions of the two phases of [`run_counted`], as differences of the
-/// caller's counter.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct VipeInstructions {
-    /// Validating both blobs ([`Vipe::new`], which also evaluates each
-    /// network once on a zero input).
-    pub validate: u64,
-    /// The estimate on the frame pair ([`Vipe::estimate`]), the per-frame
-    /// cost.
-    pub estimate: u64,
-}
-
-/// A report and what it cost.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VipeRun {
-    /// What the run produced.
-    pub report: VipeReport,
-    /// What it cost, by phase.
-    pub instructions: VipeInstructions,
-}
-
 /// Condenses the pipeline's state after [`Vipe::estimate`] returned
 /// `estimate` into a [`VipeReport`].
 ///
@@ -167,31 +147,11 @@ pub fn run(
     infrared: &[u8],
     buffers: VipeBuffers<'_>,
 ) -> Result<VipeReport, PipelineError> {
-    run_counted(fusion_blob, pose_blob, visible, infrared, buffers, || 0).map(|run| run.report)
-}
-
-/// [`run`], reading `counter` (any monotonic count, e.g. instructions
-/// retired) before and after validation and estimate.
-pub fn run_counted(
-    fusion_blob: &[u8],
-    pose_blob: &[u8],
-    visible: &[u8],
-    infrared: &[u8],
-    buffers: VipeBuffers<'_>,
-    mut counter: impl FnMut() -> u64,
-) -> Result<VipeRun, PipelineError> {
     let VipeBuffers { arena, fused_value, fused_rgb, orientation } = buffers;
-    let start = counter();
     let vipe = Vipe::new(Some((&FUSION, fusion_blob)), (&POSE, pose_blob), GRID, PoseScaling::DEFAULT, arena)?;
-    let validated = counter();
     let mut workspace = Workspace { arena, fused_value, fused_rgb, orientation };
     let estimate = vipe.estimate(visible, infrared, &mut workspace)?;
-    let estimated = counter();
-
-    let report = report(&vipe, &workspace, estimate)?;
-    let instructions =
-        VipeInstructions { validate: validated.saturating_sub(start), estimate: estimated.saturating_sub(validated) };
-    Ok(VipeRun { report, instructions })
+    report(&vipe, &workspace, estimate)
 }
 
 #[cfg(test)]
