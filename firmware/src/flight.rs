@@ -1,4 +1,4 @@
-//! The flight program the QEMU boards run: the [`frame_loop`] over the
+//! The flight program the QEMU boards run: the [`frame_loop`](crate::frame_loop) over the
 //! simulated DMA peripheral, fed the fixture's frames on a fixed script
 //! that includes every fault the link can have, with the shipped weights.
 //!
