@@ -1,7 +1,8 @@
 //! Picks the memory layout for the target being built, links the board bins
 //! with their runtime's `link.x`, and stages the VIPE fixture.
 //!
-//! Bare-metal targets get `memory/<board>.x` copied to `OUT_DIR/memory.x`,
+//! Bare-metal targets built for a QEMU bin (feature `qemu-m7` or
+//! `qemu-rv32`) get `memory/<board>.x` copied to `OUT_DIR/memory.x`,
 //! where the runtime's linker script (cortex-m-rt, riscv-rt with its `memory`
 //! feature) includes it. `-Tlink.x` goes to the bins only, so the library and
 //! its host tests link normally. Host targets get no layout.
@@ -66,7 +67,10 @@ fn main() -> Result<(), Box<dyn Error>> {
     let out_dir = PathBuf::from(env::var("OUT_DIR")?);
     stage_fixture(&out_dir)?;
     let target = env::var("TARGET")?;
-    let Some(layout) = memory_layout(&target) else {
+    // Only the QEMU bins link with these layouts; a board crate that uses
+    // this library brings its own memory.x.
+    let qemu_bin = env::var_os("CARGO_FEATURE_QEMU_M7").is_some() || env::var_os("CARGO_FEATURE_QEMU_RV32").is_some();
+    let Some(layout) = memory_layout(&target).filter(|_| qemu_bin) else {
         return Ok(());
     };
     println!("cargo:rerun-if-changed={layout}");

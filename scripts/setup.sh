@@ -13,7 +13,8 @@ log() { printf '[setup] %s\n' "$*"; }
 #    rustup installs them on first use, this makes it explicit and offline-safe).
 toolchain=$(sed -n 's/^channel *= *"\(.*\)"/\1/p' rust-toolchain.toml)
 installed_targets=$(rustup target list --installed --toolchain "$toolchain")
-for t in thumbv7em-none-eabihf riscv32imac-unknown-none-elf; do
+# riscv32imafc: the ESP32-P4 board (boards/esp32p4), built in CI, not run.
+for t in thumbv7em-none-eabihf riscv32imac-unknown-none-elf riscv32imafc-unknown-none-elf; do
     if ! grep -qx "$t" <<<"$installed_targets"; then
         log "adding target $t"
         rustup target add --toolchain "$toolchain" "$t"

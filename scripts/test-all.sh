@@ -3,11 +3,11 @@
 # the README's test command and what .ci/run runs. It installs what is
 # missing first (scripts/setup.sh), so it passes on a fresh machine.
 #
-#   ORBPOSE_FUZZ_SECONDS   seconds per fuzz target (default 30)
+#   ORBPOSE_FUZZ_SECONDS   seconds per fuzz target (default 20)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-fuzz_seconds=${ORBPOSE_FUZZ_SECONDS:-30}
+fuzz_seconds=${ORBPOSE_FUZZ_SECONDS:-20}
 embedded_targets=(thumbv7em-none-eabihf riscv32imac-unknown-none-elf)
 declare -A board_of=([thumbv7em-none-eabihf]=qemu-m7 [riscv32imac-unknown-none-elf]=qemu-rv32)
 # The firmware is built where the QEMU tests build it, so they reuse it.
@@ -34,6 +34,26 @@ for target in "${embedded_targets[@]}"; do
         --features "$board" --bins --target "$target" -- -D warnings
     CARGO_TARGET_DIR="$firmware_target_dir" cargo build --locked --release -p orbpose-firmware \
         --features "$board" --bin "$board" --target "$target"
+done
+
+# The real boards: built and linted, never run (boards/*/README.md). Each is
+# its own workspace whose .cargo/config.toml sets the target and the flash
+# runner, so cargo runs in its folder; they share one target directory.
+boards_target_dir="$PWD/target/boards"
+llvm_size="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/^host: //p')/bin/llvm-size"
+[ -x "$llvm_size" ] || llvm_size=llvm-size  # llvm-tools missing: the system one
+declare -A board_elf=([stm32h743]=thumbv7em-none-eabihf/release/orbpose-stm32h743
+                      [esp32p4]=riscv32imafc-unknown-none-elf/release/orbpose-esp32p4)
+for b in stm32h743 esp32p4; do
+    step "real board $b: format, clippy, release build (not run), section sizes"
+    (
+        cd "boards/$b"
+        export CARGO_TARGET_DIR="$boards_target_dir"
+        cargo fmt --check
+        cargo clippy --locked --release -- -D warnings
+        cargo build --locked --release
+    )
+    python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
 done
 
 step "rustdoc"

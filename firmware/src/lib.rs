@@ -54,6 +54,7 @@ pub mod drivers;
 pub mod fixture;
 pub mod flight;
 pub mod frame_loop;
+pub mod placed;
 pub mod program;
 pub mod report;
 pub mod smoke;
