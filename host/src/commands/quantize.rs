@@ -41,9 +41,11 @@ pub struct QuantizeArgs {
     /// What the pose network was trained on (`orbpose train --input`).
     #[arg(long, value_enum, default_value_t)]
     pub input: Input,
-    /// Calibration images.
-    #[arg(long, default_value_t = 8)]
-    pub images: usize,
+    /// Calibration images (default: 64 rendered pairs for a checkpoint —
+    /// eight under-cover the pose heads' output ranges and cost a fifth of
+    /// the position accuracy —, 8 synthetic images for seeded weights).
+    #[arg(long)]
+    pub images: Option<usize>,
     /// Upper percentile of each activation range (100: min/max).
     #[arg(long, default_value_t = 99.99)]
     pub percentile: f32,
@@ -89,7 +91,8 @@ pub fn fusion_net(path: Option<&Path>, model: &str) -> Result<Option<FloatNet>, 
 pub fn run(a: &QuantizeArgs) -> Result<(), String> {
     let arch = inspect::arch_by_name(&a.model)
         .ok_or_else(|| format!("unknown model `{}` (known: {})", a.model, inspect::MODEL_NAMES.join(", ")))?;
-    if !(50.0..=100.0).contains(&a.percentile) || a.images == 0 {
+    let images = a.images.unwrap_or(if a.checkpoint.is_some() { 64 } else { 8 });
+    if !(50.0..=100.0).contains(&a.percentile) || images == 0 {
         return Err("--percentile must be in 50..=100 and --images at least 1".into());
     }
     let method = if a.percentile >= 100.0 { RangeMethod::MinMax } else { RangeMethod::Percentile(a.percentile) };
@@ -101,7 +104,7 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let pixels = calibration_pixels(
                 arch,
                 dir,
-                a.images,
+                images,
                 a.input,
                 fusion_net(a.fusion.as_deref(), &a.fusion_model)?.as_ref(),
             )?;
@@ -117,13 +120,13 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             )
         }
         (None, Some(seed)) => {
-            let opts = SeededExport { seed, images: a.images, method, ..SeededExport::default() };
+            let opts = SeededExport { seed, images, method, ..SeededExport::default() };
             (export_seeded(arch, &opts).map_err(|e| e.to_string())?.1, serde_json::json!({ "init_seed": seed }))
         }
         (None, None) => return Err("give --checkpoint or --init-seed".into()),
     };
     let manifest_path = a.out.with_extension("json");
-    let settings = serde_json::json!({ "source": source, "calibration_images": a.images, "percentile": a.percentile });
+    let settings = serde_json::json!({ "source": source, "calibration_images": images, "percentile": a.percentile });
     let manifest = inspect::manifest(&blob, &a.out, &std::env::args().collect::<Vec<_>>().join(" "), settings);
     std::fs::write(&a.out, &blob)
         .and_then(|()| std::fs::write(&manifest_path, format!("{manifest:#}\n")))
