@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use candle_core::Device;
 
-use super::quantize::{calibration_pixels, fusion_net};
-use crate::eval::pipeline::Input;
+use super::quantize::calibration_pixels;
+use crate::eval::pipeline::PoseInputArgs;
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::parity::{self, AlignedBlob, psnr_db, softmax, total_variation};
@@ -27,15 +27,9 @@ pub struct ParityArgs {
     /// Rendered pairs to compare on.
     #[arg(long)]
     pub data: PathBuf,
-    /// The fusion checkpoint that makes a pose network's inputs.
-    #[arg(long)]
-    pub fusion: Option<PathBuf>,
-    /// Description of the fusion checkpoint.
-    #[arg(long, default_value = "vipe-fusion")]
-    pub fusion_model: String,
-    /// What the pose network was trained on.
-    #[arg(long, value_enum, default_value_t)]
-    pub input: Input,
+    /// The pose network's input.
+    #[command(flatten)]
+    pub pose_input: PoseInputArgs,
     /// Pairs.
     #[arg(long, default_value_t = 4)]
     pub pairs: usize,
@@ -47,13 +41,7 @@ pub fn run(a: &ParityArgs) -> Result<(), String> {
     let (net, _) = FloatNet::load(arch, &a.checkpoint, &Device::Cpu)
         .map_err(|e| format!("cannot load {}: {e}", a.checkpoint.display()))?;
     let blob = AlignedBlob::new(&std::fs::read(&a.blob).map_err(|e| format!("cannot read {}: {e}", a.blob.display()))?);
-    let pixels = calibration_pixels(
-        arch,
-        &a.data,
-        a.pairs,
-        a.input,
-        fusion_net(a.fusion.as_deref(), &a.fusion_model)?.as_ref(),
-    )?;
+    let pixels = calibration_pixels(arch, &a.data, a.pairs, a.pose_input.input, a.pose_input.fusion_net()?.as_ref())?;
     let s = arch.shape(arch.input());
     let n = pixels.len() / (s.h * s.w * s.c);
     let cmp = parity::compare(&net, blob.bytes(), &pixels, n)?;

@@ -7,7 +7,7 @@ use candle_core::Device;
 use orbpose_core::model::Arch;
 use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 
-use crate::eval::pipeline::{Input, load_float};
+use crate::eval::pipeline::{Input, PoseInputArgs};
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::quantize::{Calibration, IMAGE_INPUT, RangeMethod, SeededExport, export, export_seeded};
@@ -31,16 +31,9 @@ pub struct QuantizeArgs {
     /// Rendered folder whose first `--images` pairs calibrate the ranges.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
-    /// The fusion checkpoint whose fused images calibrate a pose network
-    /// (for `--input fused`).
-    #[arg(long)]
-    pub fusion: Option<PathBuf>,
-    /// Description of the fusion checkpoint.
-    #[arg(long, default_value = "vipe-fusion")]
-    pub fusion_model: String,
-    /// What the pose network was trained on (`orbpose train --input`).
-    #[arg(long, value_enum, default_value_t)]
-    pub input: Input,
+    /// The pose network's input.
+    #[command(flatten)]
+    pub pose_input: PoseInputArgs,
     /// Calibration images (default: 64 rendered pairs for a checkpoint —
     /// eight under-cover the pose heads' output ranges and cost a fifth of
     /// the position accuracy —, 8 synthetic images for seeded weights).
@@ -82,11 +75,6 @@ pub fn calibration_pixels(
     })
 }
 
-/// The fusion network of `--fusion` / `--fusion-model`, if given.
-pub fn fusion_net(path: Option<&Path>, model: &str) -> Result<Option<FloatNet>, String> {
-    path.map(|p| load_float(model, p)).transpose()
-}
-
 /// Runs `orbpose quantize`.
 pub fn run(a: &QuantizeArgs) -> Result<(), String> {
     let arch = inspect::arch_by_name(&a.model)
@@ -101,13 +89,8 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let dir = a.calibration.as_deref().ok_or("--checkpoint needs --calibration DIR")?;
             let (net, _) = FloatNet::load(arch, ckpt, &Device::Cpu)
                 .map_err(|e| format!("cannot load checkpoint {}: {e}", ckpt.display()))?;
-            let pixels = calibration_pixels(
-                arch,
-                dir,
-                images,
-                a.input,
-                fusion_net(a.fusion.as_deref(), &a.fusion_model)?.as_ref(),
-            )?;
+            let pixels =
+                calibration_pixels(arch, dir, images, a.pose_input.input, a.pose_input.fusion_net()?.as_ref())?;
             let s = arch.shape(arch.input());
             let n = pixels.len() / (s.h * s.w * s.c);
             let x =
@@ -116,7 +99,7 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let blob = export(&net, &calib, IMAGE_INPUT).map_err(|e| e.to_string())?;
             (
                 blob,
-                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.fusion, "input": a.input.name() }),
+                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.pose_input.fusion, "input": a.pose_input.input.name() }),
             )
         }
         (None, Some(seed)) => {

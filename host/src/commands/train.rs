@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 
-use crate::eval::pipeline::{Input, load_float};
+use crate::eval::pipeline::{Input, PoseInputArgs, load_float};
 use crate::inspect;
 use crate::train::{self, TrainOptions, data::Dataset};
 
@@ -21,17 +21,9 @@ pub struct TrainArgs {
     /// Description to train (default: vipe-fusion / vipe-pose).
     #[arg(long)]
     pub model: Option<String>,
-    /// The trained fusion checkpoint (pose stage).
-    #[arg(long)]
-    pub fusion: Option<PathBuf>,
-    /// Description of the fusion checkpoint.
-    #[arg(long, default_value = "vipe-fusion")]
-    pub fusion_model: String,
-    /// What the pose network learns from: the fused image, or the visible
-    /// or IR image alone (the paper's input comparison and no-fusion
-    /// ablation).
-    #[arg(long, value_enum, default_value_t)]
-    pub input: Input,
+    /// The pose network's input.
+    #[command(flatten)]
+    pub pose_input: PoseInputArgs,
     /// Checkpoint to write (`.safetensors`, sidecar `.json`).
     #[arg(long)]
     pub out: PathBuf,
@@ -83,10 +75,10 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     let report = if fusion_stage {
         train::train_fusion(arch, &data, &opts)?.1
     } else {
-        let single = |s: &train::data::Sample| a.input.single_sensor_image(&s.visible, &s.infrared);
-        let inputs = match (&a.fusion, a.input) {
+        let single = |s: &train::data::Sample| a.pose_input.input.single_sensor_image(&s.visible, &s.infrared);
+        let inputs = match (&a.pose_input.fusion, a.pose_input.input) {
             (_, Input::Visible | Input::Infrared) => data.samples.iter().filter_map(single).collect(),
-            (Some(path), Input::Fused) => train::fused_images(&load_float(&a.fusion_model, path)?, &data)?,
+            (Some(path), Input::Fused) => train::fused_images(&load_float(&a.pose_input.fusion_model, path)?, &data)?,
             (None, Input::Fused) => {
                 return Err("the pose stage needs --fusion CHECKPOINT (or --input visible|infrared)".into());
             }

@@ -84,6 +84,30 @@ impl Precision {
     }
 }
 
+/// What a pose network sees, for the commands that train, quantise or
+/// compare one (`train`, `quantize`, `parity`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PoseInputArgs {
+    /// The fusion checkpoint whose fused images a pose network sees (for
+    /// `--input fused`).
+    #[arg(long)]
+    pub fusion: Option<PathBuf>,
+    /// Description of the fusion checkpoint.
+    #[arg(long, default_value = "vipe-fusion")]
+    pub fusion_model: String,
+    /// The fused image, or the visible or IR image alone (the paper's
+    /// input comparison and no-fusion ablation).
+    #[arg(long, value_enum, default_value_t)]
+    pub input: Input,
+}
+
+impl PoseInputArgs {
+    /// The fusion network of `--fusion` / `--fusion-model`, if given.
+    pub fn fusion_net(&self) -> Result<Option<FloatNet>, String> {
+        self.fusion.as_deref().map(|p| load_float(&self.fusion_model, p)).transpose()
+    }
+}
+
 /// Which networks to run, from the command line.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct PipelineArgs {
