@@ -14,8 +14,6 @@ use core::fmt::Write;
 
 use orbpose_core::camera::sim::{Injection, Scheduled, SimulatedDma};
 use orbpose_core::camera::{Capture, CaptureError, DmaBuffer, DmaFault};
-use orbpose_core::model::pipeline::{PoseScaling, Vipe};
-use orbpose_core::model::vipe::{FUSION, POSE};
 use orbpose_core::telemetry::{
     self, AckFlags, LAST_FRAME, MAX_TELECOMMAND_LEN, Mode, SequenceCount, TcHeader, Telecommand, TelecommandPacket,
 };
@@ -246,13 +244,7 @@ pub fn run<W: Write>(
         }
     }
     let start = now();
-    let vipe = Vipe::new(
-        Some((&FUSION, blobs.fusion)),
-        (&POSE, blobs.pose),
-        vipe::GRID,
-        PoseScaling::DEFAULT,
-        &mut loop_buffers.arena[..],
-    );
+    let vipe = blobs.validate(&mut loop_buffers.arena[..]);
     let validated = now();
     let vipe = match vipe {
         Ok(v) => v,

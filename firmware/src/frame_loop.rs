@@ -35,7 +35,8 @@ use orbpose_core::camera::{Capture, CaptureError, FrameDma};
 use orbpose_core::frame::{self, ByteOrder};
 use orbpose_core::ir::{self, IrError};
 use orbpose_core::model::bytes::as_u8_mut;
-use orbpose_core::model::pipeline::{PipelineError, Vipe, Workspace};
+use orbpose_core::model::pipeline::{PipelineError, PoseScaling, Vipe, Workspace};
+use orbpose_core::model::vipe::{FUSION, POSE};
 use orbpose_core::model::{BlobIntegrity, ModelError, verify_blob};
 use orbpose_core::register::{self, RegisterError, RegistrationMap};
 use orbpose_core::vospi::{self, Progress, Reassembler, VospiError};
@@ -185,6 +186,18 @@ pub struct Blobs<'a> {
     pub fusion: &'a [u8],
     /// The pose network's blob.
     pub pose: &'a [u8],
+}
+
+impl<'a> Blobs<'a> {
+    /// Validates both blobs as the default VIPE pipeline ([`FUSION`] then
+    /// [`POSE`], [`vipe::GRID`], [`PoseScaling::DEFAULT`]), using `arena`
+    /// for the dry run: what every board does once at boot.
+    ///
+    /// # Errors
+    /// The [`PipelineError`] of a blob that does not validate.
+    pub fn validate(self, arena: &mut [i8]) -> Result<Vipe<'a>, PipelineError> {
+        Vipe::new(Some((&FUSION, self.fusion)), (&POSE, self.pose), vipe::GRID, PoseScaling::DEFAULT, arena)
+    }
 }
 
 /// Both blobs' CRCs, or the first mismatch.
@@ -433,8 +446,6 @@ mod tests {
     use super::*;
     use orbpose_core::camera::sim::{Injection, Scheduled, SimulatedDma};
     use orbpose_core::camera::{DmaBuffer, DmaFault};
-    use orbpose_core::model::pipeline::PoseScaling;
-    use orbpose_core::model::vipe::{FUSION, POSE};
     use std::boxed::Box;
     use std::vec;
     use std::vec::Vec;
@@ -458,14 +469,7 @@ mod tests {
         let (fusion, pose) =
             (orbpose_weights::find("vipe-fusion.blob").unwrap(), orbpose_weights::find("vipe-pose.blob").unwrap());
         let mut held = Held::new();
-        let vipe = Vipe::new(
-            Some((&FUSION, fusion.bytes)),
-            (&POSE, pose.bytes),
-            vipe::GRID,
-            PoseScaling::DEFAULT,
-            &mut held.arena[..],
-        )
-        .unwrap();
+        let vipe = Blobs { fusion: fusion.bytes, pose: pose.bytes }.validate(&mut held.arena[..]).unwrap();
         let (mut v0, mut v1) = (Box::new(DmaBuffer::<VISIBLE_FRAME_LEN>::new()), Box::new(DmaBuffer::new()));
         let (mut i0, mut i1) = (Box::new(DmaBuffer::<SEGMENT_BUFFER_LEN>::new()), Box::new(DmaBuffer::new()));
         let vis =

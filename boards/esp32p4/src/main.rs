@@ -47,15 +47,14 @@ use esp_hal::spi::master::{Config as SpiConfig, Spi};
 use esp_hal::time::{Instant, Rate};
 use esp_hal::uart::{Config as UartConfig, Uart};
 use orbpose_core::camera::Capture;
-use orbpose_core::model::pipeline::{PipelineError, PoseScaling, Vipe};
-use orbpose_core::model::vipe::{FUSION, POSE};
+use orbpose_core::model::pipeline::PipelineError;
 use orbpose_core::vospi::Reassembler;
 use orbpose_firmware::drivers::{lepton, ov5640};
 use orbpose_firmware::frame_loop::{
     FrameLoop, LoopBuffers, LoopConfig, SEGMENT_BUFFER_LEN, SEGMENT_LEN, VISIBLE_FRAME_LEN,
 };
 use orbpose_firmware::static_buffer::StaticBuffer;
-use orbpose_firmware::vipe::{self as vipe_buffers, ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN};
+use orbpose_firmware::vipe::{ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN};
 use orbpose_firmware::{flight, report};
 
 use crate::dma_memory::NoCameraDriver;
@@ -248,14 +247,7 @@ fn boot_and_loop<W: Write>(tx: &mut W, p: Parts) -> Result<Infallible, BootError
     // 6. The pipeline, the captures, the loop.
     let blobs = flight::shipped_blobs().ok_or(BootError::Weights)?;
     let start = micros();
-    let vipe = Vipe::new(
-        Some((&FUSION, blobs.fusion)),
-        (&POSE, blobs.pose),
-        vipe_buffers::GRID,
-        PoseScaling::DEFAULT,
-        &mut arena[..],
-    )
-    .map_err(BootError::Pipeline)?;
+    let vipe = blobs.validate(&mut arena[..]).map_err(BootError::Pipeline)?;
     let _ = writeln!(tx, "validate_us={}", micros().saturating_sub(start));
     let config = LoopConfig::boresighted().map_err(|_| BootError::Config)?;
     let visible =

@@ -52,14 +52,12 @@ use core::panic::PanicInfo;
 
 use cortex_m_rt::{ExceptionFrame, entry, exception};
 use orbpose_core::camera::{Capture, DmaBuffer};
-use orbpose_core::model::pipeline::{PoseScaling, Vipe};
-use orbpose_core::model::vipe::{FUSION, POSE};
 use orbpose_core::vospi::Reassembler;
 use orbpose_firmware::drivers::{lepton, ov5640};
 use orbpose_firmware::frame_loop::{
     FrameLoop, LoopBuffers, LoopConfig, SEGMENT_BUFFER_LEN, SEGMENT_LEN, VISIBLE_FRAME_LEN,
 };
-use orbpose_firmware::vipe::{self as vipe_buffers, ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN};
+use orbpose_firmware::vipe::{ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN};
 use orbpose_firmware::{flight, report};
 use stm32h7xx_hal::gpio::{Edge, ExtiPin, Speed};
 use stm32h7xx_hal::independent_watchdog::IndependentWatchdog;
@@ -355,14 +353,7 @@ fn boot_sensors_and_loop<W: Write>(tx: &mut W, parts: BootParts) -> Result<Infal
     // 7. The pipeline, the captures, the loop.
     let blobs = flight::shipped_blobs().ok_or(BootError::Weights)?;
     let start = cycles.now();
-    let vipe = Vipe::new(
-        Some((&FUSION, blobs.fusion)),
-        (&POSE, blobs.pose),
-        vipe_buffers::GRID,
-        PoseScaling::DEFAULT,
-        &mut arena[..],
-    )
-    .map_err(BootError::Pipeline)?;
+    let vipe = blobs.validate(&mut arena[..]).map_err(BootError::Pipeline)?;
     let _ = writeln!(tx, "validate_cycles={}", cycles.now().saturating_sub(start));
     let config = LoopConfig::boresighted().map_err(|_| BootError::Config)?;
 
