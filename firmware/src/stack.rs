@@ -46,10 +46,22 @@ pub unsafe fn paint(bottom: *mut u32, top: *mut u32) {
 /// `[bottom, top)` must be readable (the stack region [`paint`] painted).
 #[must_use]
 pub unsafe fn high_water(bottom: *const u32, top: *const u32) -> usize {
+    // SAFETY: the caller's guarantee, passed on.
+    unsafe { high_water_of(bottom, top, PAINT) }
+}
+
+/// [`high_water`] for a stack another painter filled with `paint` (e.g.
+/// cortex-m-rt's `paint-stack` feature, `0xCCCC_CCCC`).
+///
+/// # Safety
+///
+/// As [`high_water`].
+#[must_use]
+pub unsafe fn high_water_of(bottom: *const u32, top: *const u32, paint: u32) -> usize {
     let mut p = bottom;
     while (p as usize) < (top as usize) {
         // SAFETY: `bottom ≤ p < top`, inside the readable region.
-        if unsafe { p.read_volatile() } != PAINT {
+        if unsafe { p.read_volatile() } != paint {
             break;
         }
         // SAFETY: `p < top`, so `p + 1 ≤ top`.

@@ -58,7 +58,7 @@ use orbpose_firmware::frame_loop::{
     FrameLoop, LoopBuffers, LoopConfig, SEGMENT_BUFFER_LEN, SEGMENT_LEN, VISIBLE_FRAME_LEN,
 };
 use orbpose_firmware::vipe::{ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN};
-use orbpose_firmware::{flight, report};
+use orbpose_firmware::{flight, report, stack};
 use stm32h7xx_hal::gpio::{Edge, ExtiPin, Speed};
 use stm32h7xx_hal::independent_watchdog::IndependentWatchdog;
 use stm32h7xx_hal::rcc::{PllConfigStrategy, ResetEnable};
@@ -156,22 +156,11 @@ impl fmt::Display for BootError {
 /// Free stack: the painted words (cortex-m-rt's `paint-stack`) from the
 /// bottom of the stack up to the first one the program has written.
 fn stack_free_bytes() -> usize {
-    const PAINT: u32 = 0xCCCC_CCCC;
-    let bottom = &raw const _stack_end;
-    let top = &raw const _stack_start;
-    let words = (top as usize).saturating_sub(bottom as usize) / 4;
-    let mut free = 0;
-    for i in 0..words {
-        // SAFETY: `bottom + i` lies in `_stack_end.._stack_start`, the
-        // stack region (DTCM), readable and word-aligned; the bytes below
-        // the stack pointer belong to no Rust object, and a volatile read
-        // of them has no effect on the program.
-        if unsafe { bottom.add(i).read_volatile() } != PAINT {
-            break;
-        }
-        free += 4;
-    }
-    free
+    let (bottom, top) = (&raw const _stack_end, &raw const _stack_start);
+    // SAFETY: `_stack_end.._stack_start` is the stack region (DTCM),
+    // readable and word-aligned, painted by cortex-m-rt at reset.
+    let used = unsafe { stack::high_water_of(bottom, top, 0xCCCC_CCCC) };
+    (top as usize).saturating_sub(bottom as usize).saturating_sub(used)
 }
 
 #[entry]
