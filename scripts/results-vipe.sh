@@ -23,6 +23,8 @@
 #                 600 for the dark scene)
 #   RENDER_COUNT  pairs to render per set (default: the split's full size)
 #   LR            pose learning rate (default 5e-4, as shipped)
+#   POSITION_WEIGHT  weight of the position terms of the pose loss
+#                 (default 100, as shipped; the paper's loss is 1)
 #
 # Resumable: trained checkpoints, blobs and reports already in WORK are kept.
 set -euo pipefail
@@ -38,8 +40,9 @@ eval_pairs=${EVAL_PAIRS:-730}
 count_args=()
 [ -n "${RENDER_COUNT:-}" ] && count_args=(--count "$RENDER_COUNT")
 lr=${LR:-5e-4}
-cargo build --locked -q -p orbpose-host --bin orbpose
-orbpose=("${CARGO_TARGET_DIR:-target}/debug/orbpose")
+position_weight=${POSITION_WEIGHT:-100}
+cargo build --release --locked -q -p orbpose-host --bin orbpose
+orbpose=("${CARGO_TARGET_DIR:-target}/release/orbpose")
 reports="$work/reports"
 mkdir -p "$work/sets" "$work/nets" "$reports"
 
@@ -73,7 +76,7 @@ pose_net() {
     local fusion_args=()
     [ "$3" = fused ] && fusion_args=(--fusion "$work/nets/$4.safetensors" --fusion-model "$(fusion_model "$4")")
     "${orbpose[@]}" train --stage pose --model "$2" --input "$3" "${fusion_args[@]}" --data "$train_work/train" \
-        --limit "$pairs" --epochs "$epochs" --lr "$lr" --out "$work/nets/$1.safetensors" --resume
+        --limit "$pairs" --epochs "$epochs" --lr "$lr" --position-weight "$position_weight" --out "$work/nets/$1.safetensors" --resume
     [ -f "$work/nets/$1.blob" ] || "${orbpose[@]}" quantize --model "$2" --input "$3" "${fusion_args[@]}" \
         --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train" --out "$work/nets/$1.blob"
 }
@@ -113,10 +116,10 @@ m11      vipe-pose-m11    fused    fusion        test
 EOF
 
 cat >"$reports/settings.json" <<EOF
-{"pose_epochs": $epochs, "pose_training_pairs": $pairs, "pose_lr": "$lr", "fusion_epochs": $fusion_epochs,
+{"pose_epochs": $epochs, "pose_training_pairs": $pairs, "pose_lr": "$lr", "position_weight": $position_weight, "fusion_epochs": $fusion_epochs,
  "fusion_training_pairs": $fusion_pairs, "eval_pairs_per_set": $eval_pairs, "train_split_seed": 1,
  "test_split_seed": 2, "commit": "$(git rev-parse --short HEAD)"}
 EOF
 mkdir -p docs
-"${orbpose[@]}" results "$reports" --out docs/results-tables.md
-echo "wrote docs/results-tables.md"
+"${orbpose[@]}" results "$reports" --out docs/results.md
+echo "wrote docs/results.md"

@@ -45,6 +45,10 @@ pub struct TrainArgs {
     /// Continue from `--out` if it exists.
     #[arg(long)]
     pub resume: bool,
+    /// Pose stage: weight of the XY and Z mean squared errors (metres²)
+    /// against 10× the orientation cross-entropy; the paper's loss is 1.
+    #[arg(long, default_value_t = 1.0)]
+    pub position_weight: f64,
 }
 
 /// Runs `orbpose train`.
@@ -70,6 +74,7 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
         resume: a.resume,
         checkpoint: a.out.clone(),
         progress: true,
+        position_weight: a.position_weight,
     };
     eprintln!("{name}: {} pairs from {}", data.samples.len(), a.data.display());
     let report = if fusion_stage {

@@ -6,8 +6,12 @@
 //!    Adam, lr 1e-3, ×0.8 every 7 epochs.
 //! 2. **Pose**, fusion frozen: the fused V replaces the visible V (with the
 //!    core's integer HSV arithmetic, as on board), and
-//!    `L = MSE(XY) + MSE(Z) + ξ·CE(logits, soft label)` with ξ = 10, the soft
-//!    labels from [`orbpose_core::orientation::soft_label`]; Adam, lr 1e-4.
+//!    `L = λ·(MSE(XY) + MSE(Z)) + ξ·CE(logits, soft label)` with ξ = 10, the
+//!    soft labels from [`orbpose_core::orientation::soft_label`]; Adam,
+//!    lr 1e-4. The paper's `λ` is 1; with XY and Z in metres and errors of
+//!    a few hundred millimetres the position terms are then well under 1 % of
+//!    the loss, so `--position-weight` can raise them
+//!    ([`TrainOptions::position_weight`]).
 //!
 //! Targets follow [`PoseScaling::DEFAULT`]. Each epoch ends with a
 //! checkpoint (safetensors, with a JSON sidecar: epoch, losses, options), so
@@ -57,6 +61,9 @@ pub struct TrainOptions {
     pub checkpoint: PathBuf,
     /// Show a progress bar.
     pub progress: bool,
+    /// Pose stage: weight `λ` of the position terms,
+    /// `L = λ·(MSE(XY) + MSE(Z)) + ξ·CE`; the paper's loss is `λ = 1`.
+    pub position_weight: f64,
 }
 
 /// What a stage did.
@@ -130,6 +137,7 @@ fn write_sidecar(opts: &TrainOptions, stage: &str, losses: &[f64], extra: serde_
         "decay": opts.decay,
         "decay_every": opts.decay_every,
         "seed": opts.seed,
+        "position_weight": opts.position_weight,
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "extra": extra,
     });
@@ -331,7 +339,7 @@ pub fn train_pose(
         let mse_z = c(candle_nn::loss::mse(&z, &c(t.narrow(1, 2, 1))?))?;
         let log_p = c(candle_nn::ops::log_softmax(&logits, D::Minus1))?;
         let ce = c((soft * log_p).and_then(|p| p.sum(1)).and_then(|s| s.mean_all()).and_then(|m| m.neg()))?;
-        c((mse_xy + mse_z).and_then(|l| l + (ce * XI)?))
+        c((mse_xy + mse_z).and_then(|l| l * opts.position_weight).and_then(|l| l + (ce * XI)?))
     })?;
     Ok((net, report))
 }
