@@ -65,6 +65,7 @@ pub mod orientation;
 pub mod pose;
 pub mod quant;
 pub mod register;
+pub mod rotation;
 pub mod telemetry;
 pub mod vospi;
 
