@@ -27,6 +27,10 @@
 //!   table and multiplier *construction* ([`quant::quantize_multiplier`],
 //!   [`kernels::reference::activation::Lut::sigmoid`]), done in `f64` through
 //!   the pure-software `libm`, so it too is identical on every target.
+//!   The exceptions are the implicit-pose family's geometry, floating point
+//!   by nature: [`rotation`] (9D to SO(3) by SVD, `f32`) and [`pnp`] (EPnP,
+//!   RANSAC, Gauss–Newton, `f64`), on nalgebra and `libm`; their agreement
+//!   across targets is not yet tested.
 //!
 //! ## Layout
 //!
@@ -39,7 +43,9 @@
 //! onto the network grid by a calibrated fixed-point affine map,
 //! bilinearly; [`telemetry`] packs pose reports and diagnostics as CCSDS
 //! space packets (PUS-C, CRC-16) and decodes the telecommands that answer
-//! them.
+//! them. [`pose`] fixes the frames and conventions; [`orientation`] is
+//! VIPE's soft classification, [`rotation`] and [`pnp`] the implicit-pose
+//! family's rotation head and classical PnP baseline.
 #![no_std]
 #![cfg_attr(
     not(test),
@@ -62,6 +68,7 @@ pub mod kernels;
 pub mod layout;
 pub mod model;
 pub mod orientation;
+pub mod pnp;
 pub mod pose;
 pub mod quant;
 pub mod register;

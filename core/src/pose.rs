@@ -77,6 +77,38 @@ impl Pose {
     }
 }
 
+/// A rigid transform `p ↦ R·p + t`: a pose held as a rotation matrix (the
+/// implicit-pose family's output and the PnP solvers'), not Euler angles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct RigidPose {
+    /// `R`, rows first.
+    pub rotation: Mat3,
+    /// `t`, metres.
+    pub translation: [f32; 3],
+}
+
+impl RigidPose {
+    /// The identity transform.
+    pub const IDENTITY: Self =
+        Self { rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation: [0.0; 3] };
+
+    /// `R · p + t`.
+    #[must_use]
+    pub fn transform(&self, p: [f32; 3]) -> [f32; 3] {
+        let [r0, r1, r2] = self.rotation;
+        let t = self.translation;
+        let dot = |r: [f32; 3]| r[0] * p[0] + r[1] * p[1] + r[2] * p[2];
+        [dot(r0) + t[0], dot(r1) + t[1], dot(r2) + t[2]]
+    }
+}
+
+impl From<Pose> for RigidPose {
+    fn from(p: Pose) -> Self {
+        Self { rotation: p.euler.to_matrix(), translation: p.translation }
+    }
+}
+
 /// A pinhole camera (no distortion: the registered images are rectified).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]

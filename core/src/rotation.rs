@@ -20,7 +20,7 @@
 //! Both run in `f32` on [`nalgebra`]'s fixed-size matrices: no heap, no
 //! `std`, every loop bounded (the SVD's iterations by [`MAX_ITERATIONS`]).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, RealField, Vector3};
 
 use crate::pose::Mat3;
 
@@ -80,22 +80,31 @@ pub fn special_orthogonalize(m: &Mat3) -> Result<Mat3, RotationError> {
     if !m.iter().flatten().all(|x| x.is_finite()) {
         return Err(RotationError::NonFinite);
     }
-    let a = to_matrix(m);
+    nearest_rotation(&to_matrix(m)).map(|r| from_matrix(&r))
+}
+
+/// [`special_orthogonalize`] on a nalgebra matrix of any float type (the
+/// PnP solver's `f64` alignment uses it). `m` must be finite.
+///
+/// # Errors
+/// [`RotationError::NoConvergence`] if the SVD does not converge.
+pub fn nearest_rotation<T: RealField + Copy>(m: &Matrix3<T>) -> Result<Matrix3<T>, RotationError> {
     // Scale to unit size so that the SVD's absolute tolerance is relative.
-    let scale = a.amax();
-    if scale == 0.0 {
-        return Ok(from_matrix(&Matrix3::identity()));
+    let scale = m.amax();
+    if scale == T::zero() {
+        return Ok(Matrix3::identity());
     }
-    let svd = (a / scale).try_svd(true, true, f32::EPSILON, MAX_ITERATIONS).ok_or(RotationError::NoConvergence)?;
+    let svd =
+        (m / scale).try_svd(true, true, T::default_epsilon(), MAX_ITERATIONS).ok_or(RotationError::NoConvergence)?;
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
         return Err(RotationError::NoConvergence);
     };
     // nalgebra does not sort the singular values: flip the direction of the
     // smallest one.
     let smallest = svd.singular_values.imin();
-    let flip = (u * v_t).determinant() < 0.0;
-    let d = Vector3::from_fn(|i, _| if flip && i == smallest { -1.0f32 } else { 1.0 });
-    Ok(from_matrix(&(u * Matrix3::from_diagonal(&d) * v_t)))
+    let flip = (u * v_t).determinant() < T::zero();
+    let d = Vector3::from_fn(|i, _| if flip && i == smallest { -T::one() } else { T::one() });
+    Ok(u * Matrix3::from_diagonal(&d) * v_t)
 }
 
 /// The 6D (Gram–Schmidt) rotation of `m`'s first two columns `a₁, a₂`:

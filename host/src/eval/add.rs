@@ -17,26 +17,14 @@
 //! The nearest-point search is exhaustive (`O(N²)` for `N` points), exact and
 //! fast enough for the few thousand vertices of our models.
 
-use orbpose_core::pose::Mat3;
+use orbpose_core::pose::RigidPose;
 
-/// A rigid pose: `p ↦ R·p + t`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RigidPose {
-    /// Rotation, rows first.
-    pub r: Mat3,
-    /// Translation (the model's length unit).
-    pub t: [f32; 3],
-}
-
-impl RigidPose {
-    /// `R·p + t` in `f64`.
-    #[must_use]
-    pub fn apply(&self, p: [f32; 3]) -> [f64; 3] {
-        core::array::from_fn(|i| {
-            let row = self.r[i];
-            (0..3).map(|j| f64::from(row[j]) * f64::from(p[j])).sum::<f64>() + f64::from(self.t[i])
-        })
-    }
+/// `R·p + t` in `f64`.
+fn apply(pose: &RigidPose, p: [f32; 3]) -> [f64; 3] {
+    core::array::from_fn(|i| {
+        let row = pose.rotation[i];
+        (0..3).map(|j| f64::from(row[j]) * f64::from(p[j])).sum::<f64>() + f64::from(pose.translation[i])
+    })
 }
 
 fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -64,7 +52,7 @@ pub fn add(points: &[[f32; 3]], estimate: &RigidPose, truth: &RigidPose) -> Opti
     if points.is_empty() {
         return None;
     }
-    let sum: f64 = points.iter().map(|&p| distance(estimate.apply(p), truth.apply(p))).sum();
+    let sum: f64 = points.iter().map(|&p| distance(apply(estimate, p), apply(truth, p))).sum();
     Some(sum / points.len() as f64)
 }
 
@@ -75,11 +63,11 @@ pub fn add_s(points: &[[f32; 3]], estimate: &RigidPose, truth: &RigidPose) -> Op
     if points.is_empty() {
         return None;
     }
-    let truth_points: Vec<[f64; 3]> = points.iter().map(|&p| truth.apply(p)).collect();
+    let truth_points: Vec<[f64; 3]> = points.iter().map(|&p| apply(truth, p)).collect();
     let sum: f64 = points
         .iter()
         .map(|&p| {
-            let e = estimate.apply(p);
+            let e = apply(estimate, p);
             truth_points.iter().map(|&q| distance(e, q)).fold(f64::INFINITY, f64::min)
         })
         .sum();
@@ -131,20 +119,20 @@ mod tests {
     use super::*;
     use orbpose_core::pose::Euler;
 
-    const IDENTITY: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    const IDENTITY: RigidPose = RigidPose::IDENTITY;
 
     /// A square of side 2 in the z = 0 plane, centred on the origin: symmetric
     /// under 90° turns about z.
     const SQUARE: [[f32; 3]; 4] = [[1.0, 1.0, 0.0], [-1.0, 1.0, 0.0], [-1.0, -1.0, 0.0], [1.0, -1.0, 0.0]];
 
     fn pose(rz_deg: f32, t: [f32; 3]) -> RigidPose {
-        RigidPose { r: Euler { rx: 0.0, ry: 0.0, rz: rz_deg.to_radians() }.to_matrix(), t }
+        RigidPose { rotation: Euler { rx: 0.0, ry: 0.0, rz: rz_deg.to_radians() }.to_matrix(), translation: t }
     }
 
     #[test]
     fn a_shift_is_its_length() {
-        let truth = RigidPose { r: IDENTITY, t: [0.0, 0.0, 5.0] };
-        let est = RigidPose { r: IDENTITY, t: [3.0, 4.0, 5.0] };
+        let truth = RigidPose { translation: [0.0, 0.0, 5.0], ..IDENTITY };
+        let est = RigidPose { translation: [3.0, 4.0, 5.0], ..IDENTITY };
         assert!((add(&SQUARE, &est, &truth).unwrap() - 5.0).abs() < 1e-12);
         // The shifted corners (4,5), (2,5), (2,3), (4,3) all lie nearest the
         // true corner (1,1): at 5, √17, √5 and √13.
