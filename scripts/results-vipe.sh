@@ -23,6 +23,7 @@
 #                 600 for the dark scene)
 #   RENDER_COUNT  pairs to render per set (default: the split's full size)
 #   LR            pose learning rate (default 5e-4, as shipped)
+#   ORBPOSE       an orbpose binary to run (default: build the release one)
 #   POSITION_WEIGHT  weight of the position terms of the pose loss
 #                 (default 100, as shipped; the paper's loss is 1)
 #
@@ -41,8 +42,12 @@ count_args=()
 [ -n "${RENDER_COUNT:-}" ] && count_args=(--count "$RENDER_COUNT")
 lr=${LR:-5e-4}
 position_weight=${POSITION_WEIGHT:-100}
-cargo build --release --locked -q -p orbpose-host --bin orbpose
-orbpose=("${CARGO_TARGET_DIR:-target}/release/orbpose")
+if [ -n "${ORBPOSE:-}" ]; then
+    orbpose=("$ORBPOSE")
+else
+    cargo build --release --locked -q -p orbpose-host --bin orbpose
+    orbpose=("${CARGO_TARGET_DIR:-target}/release/orbpose")
+fi
 reports="$work/reports"
 mkdir -p "$work/sets" "$work/nets" "$reports"
 
