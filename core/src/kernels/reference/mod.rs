@@ -10,6 +10,7 @@ pub mod concat;
 pub mod conv;
 pub mod elementwise;
 pub mod fully_connected;
+pub mod implicit;
 pub mod pad;
 pub mod pool;
 
@@ -19,6 +20,7 @@ pub use concat::{ConcatInput, concat_channels};
 pub use conv::{ConvParams, ConvWeights, conv2d, depthwise_conv2d, transpose_conv2d};
 pub use elementwise::{AddParams, MulParams, add, mul, mul_broadcast};
 pub use fully_connected::{FullyConnectedParams, fully_connected};
+pub use implicit::{AxisTable, ImplicitQueryParams, implicit_query, query_axis};
 pub use pad::{Padding4, pad};
 pub use pool::{PoolParams, avg_pool, global_avg_pool, max_pool};
 
