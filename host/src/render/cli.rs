@@ -1,4 +1,15 @@
 //! `orbpose render`: the command-line front of the renderer.
+//!
+//! ```text
+//! orbpose render --out DIR [--split train|test] [--condition C] [--count N] [--seed S]
+//!                [--model FILE [--model-scale M]] [--size WxH] [--supersample K] [--downscale F]
+//!                [--objects single|multi] [--ground-truth] [--regions R] …
+//! ```
+//!
+//! `--objects multi` renders the target (object 1) with a rocket body (2)
+//! and a panel fragment (3) placed to hide each other often, and implies
+//! `--ground-truth`: mask/, xyz/, srm/, objects.csv and models/ beside the
+//! images (formats in [`super::ground_truth`]).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -7,6 +18,10 @@ use super::RenderError;
 use super::condition::Condition;
 use super::dataset::{DatasetSpec, OutputOptions, write_dataset};
 use super::import::load_model;
+use super::objects::{
+    DEFAULT_REGIONS, MAX_REGIONS, ObjectModel, PANEL_FRAGMENT_ID, ROCKET_BODY_ID, SPACECRAFT_ID, Symmetry,
+    panel_fragment, rocket_body, rocket_symmetry,
+};
 use super::renderer::{RenderSettings, Renderer};
 use super::scene::Split;
 use super::spacecraft::default_spacecraft;
@@ -64,6 +79,38 @@ pub struct RenderArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// single: the target alone (as always); multi: the target with a
+    /// rocket body and a panel fragment, placed so that they often hide
+    /// one another (implies --ground-truth).
+    #[arg(long, default_value = "single")]
+    pub objects: String,
+    /// Also write per-pixel ground truth beside the images: mask/, xyz/,
+    /// srm/ (16-bit PNGs), objects.csv and models/ (PLY).
+    #[arg(long)]
+    pub ground_truth: bool,
+    /// Surface regions (keypoints of the surface-region map) per object,
+    /// 1–4096 [default: 64].
+    #[arg(long)]
+    pub regions: Option<u32>,
+}
+
+/// Which objects a scene holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ObjectsMode {
+    Single,
+    Multi,
+}
+
+impl std::str::FromStr for ObjectsMode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "single" => Ok(Self::Single),
+            "multi" => Ok(Self::Multi),
+            _ => Err(format!("unknown --objects '{s}' (expected single or multi)")),
+        }
+    }
 }
 
 fn parse_size(text: &str) -> Result<(u32, u32), RenderError> {
@@ -109,6 +156,15 @@ fn render(args: &RenderArgs) -> Result<String, RenderError> {
     if args.jobs == Some(0) {
         return Err(RenderError::Settings("--jobs must be at least 1".into()));
     }
+    let mode: ObjectsMode = args.objects.parse().map_err(RenderError::Settings)?;
+    let truth = args.ground_truth || mode == ObjectsMode::Multi;
+    if args.regions.is_some() && !truth {
+        return Err(RenderError::Settings("--regions needs --ground-truth or --objects multi".into()));
+    }
+    let regions = args.regions.unwrap_or(DEFAULT_REGIONS);
+    if !(1..=MAX_REGIONS).contains(&regions) {
+        return Err(RenderError::Settings(format!("--regions {regions} is outside 1..={MAX_REGIONS}")));
+    }
     let (mesh, model) = match &args.model {
         Some(path) => {
             let name =
@@ -117,9 +173,31 @@ fn render(args: &RenderArgs) -> Result<String, RenderError> {
         }
         None => (default_spacecraft(), "default spacecraft".to_owned()),
     };
-    let renderer = Renderer::new(mesh, settings).map_err(RenderError::Mesh)?;
+    let renderer = if truth {
+        let name = if args.model.is_some() { model.as_str() } else { "spacecraft" };
+        let mut objects = vec![ObjectModel::new(SPACECRAFT_ID, name, mesh, Symmetry::None, regions)?];
+        if mode == ObjectsMode::Multi {
+            objects.push(ObjectModel::new(ROCKET_BODY_ID, "rocket-body", rocket_body(), rocket_symmetry(), regions)?);
+            objects.push(ObjectModel::new(
+                PANEL_FRAGMENT_ID,
+                "panel-fragment",
+                panel_fragment(),
+                Symmetry::None,
+                regions,
+            )?);
+        }
+        Renderer::with_objects(objects, settings)?
+    } else {
+        Renderer::new(mesh, settings).map_err(RenderError::Mesh)?
+    };
     let spec = DatasetSpec { seed: args.seed, split, condition, count };
-    let output = OutputOptions { model, downscale: args.downscale, threads: args.jobs, progress: !args.quiet };
+    let output = OutputOptions {
+        model,
+        downscale: args.downscale,
+        threads: args.jobs,
+        progress: !args.quiet,
+        ground_truth: truth,
+    };
     let summary = write_dataset(&renderer, &spec, &args.out, &output)?;
     Ok(format!(
         "rendered {count} {} pairs ({}, seed {}) to {} in {:.1} s: {:.2} pairs/s rendered at {width}x{height} on {} threads",

@@ -9,6 +9,22 @@
 //! DIR/manifest.json         generator, version, seed, split, condition, camera, IR calibration
 //! ```
 //!
+//! With ground truth (`OutputOptions::ground_truth`, or a renderer of
+//! several objects, whose scenes are multi-object), also (formats in
+//! [`super::ground_truth`] and in the manifest's `ground_truth` section):
+//!
+//! ```text
+//! DIR/mask/000000.png       16-bit grey: 0 background, else the object id
+//! DIR/xyz/000000.png        16-bit RGB: body-frame XYZ, (code − 32768) × scale_m metres
+//! DIR/srm/000000.png        16-bit grey: 0 background, else the surface region 1..=R
+//! DIR/objects.csv           one row per object per pair: pose, boxes, visibility
+//! DIR/models/obj_000001.ply each object's points and triangles (metres)
+//! ```
+//!
+//! `labels.csv` always gives the target's (object 1's) pose, so a
+//! single-object data set reads the same with or without ground truth, and
+//! without it every file is what it was before ground truth existed.
+//!
 //! Pair `i` depends only on `(seed, split, i)`, the condition, the target
 //! and the settings, never on the thread that rendered it or on `count`, so
 //! the first 16 pairs of a 730-pair test split are the 16-pair sample. The
@@ -23,11 +39,15 @@ use std::time::{Duration, Instant};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
+use orbpose_core::pose::Pose;
+
 use super::RenderError;
 use super::condition::{Condition, perturb};
+use super::ground_truth::{OBJECTS_HEADER, XyzEncoding, manifest_section, object_row};
+use super::objects::model_file_name;
 use super::renderer::{Frame, Renderer};
 use super::rng::Purpose;
-use super::scene::{PairKey, Scene, Split, sample_scene};
+use super::scene::{AIMED_SHARE, CLEARANCE_M, PairKey, Scene, Split, sample_companions, sample_scene};
 
 /// Version of the renderer's output: bumped whenever the same command
 /// would give different bytes.
@@ -57,6 +77,9 @@ pub struct Pair {
     pub scene: Scene,
     /// Its images, the condition applied.
     pub frame: Frame,
+    /// The pose of each of the renderer's objects (`None`: not in the
+    /// scene); the first is `scene.pose`.
+    pub poses: Vec<Option<Pose>>,
 }
 
 /// How a data set is stored.
@@ -72,11 +95,22 @@ pub struct OutputOptions {
     pub threads: Option<usize>,
     /// Draw a progress bar on stderr.
     pub progress: bool,
+    /// Also write the ground-truth maps, `objects.csv` and `models/`
+    /// (always done for a renderer of several objects).
+    pub ground_truth: bool,
 }
 
 impl Default for OutputOptions {
     fn default() -> Self {
-        Self { model: "default spacecraft".into(), downscale: 1, threads: None, progress: false }
+        Self { model: "default spacecraft".into(), downscale: 1, threads: None, progress: false, ground_truth: false }
+    }
+}
+
+impl OutputOptions {
+    /// Whether ground truth is written for `renderer`.
+    #[must_use]
+    pub fn writes_ground_truth(&self, renderer: &Renderer) -> bool {
+        self.ground_truth || renderer.objects().len() > 1
     }
 }
 
@@ -99,6 +133,20 @@ impl DatasetSummary {
     }
 }
 
+/// The pose of each of `renderer`'s objects in `scene`: the target at
+/// `scene.pose`, the others (for a renderer of several) placed by
+/// [`sample_companions`].
+#[must_use]
+pub fn scene_poses(renderer: &Renderer, scene: &Scene) -> Vec<Option<Pose>> {
+    let radii = renderer.radii();
+    let mut poses = vec![Some(scene.pose)];
+    if let Some(others) = radii.get(1..).filter(|r| !r.is_empty()) {
+        let camera = renderer.settings().camera();
+        poses.extend(sample_companions(scene.key, &camera, &scene.pose, renderer.radius(), others));
+    }
+    poses
+}
+
 /// Renders pair `index` of `spec` (the condition applied).
 #[must_use]
 pub fn render_pair(renderer: &Renderer, spec: &DatasetSpec, index: u64) -> Pair {
@@ -106,9 +154,10 @@ pub fn render_pair(renderer: &Renderer, spec: &DatasetSpec, index: u64) -> Pair 
     let settings = renderer.settings();
     let mut scene = sample_scene(key, &settings.camera(), renderer.radius(), settings.earth);
     scene.visible_light = spec.condition.visible_light();
-    let mut frame = renderer.render(&scene);
+    let poses = scene_poses(renderer, &scene);
+    let mut frame = renderer.render_objects(&scene, &poses);
     perturb(spec.condition, &mut frame.visible, &mut key.rng(Purpose::Perturbation));
-    Pair { scene, frame }
+    Pair { scene, frame, poses }
 }
 
 /// File name of pair `index` inside `visible/` and `infrared/`.
@@ -143,7 +192,7 @@ pub fn manifest(renderer: &Renderer, spec: &DatasetSpec, output: &OutputOptions)
     let factor = output.downscale.max(1);
     let camera = s.camera().resampled(s.width / factor, s.height / factor);
     let ir = s.infrared;
-    serde_json::json!({
+    let mut manifest = serde_json::json!({
         "generator": "orbpose render (BVPE-synth)",
         "generator_version": env!("CARGO_PKG_VERSION"),
         "format_version": FORMAT_VERSION,
@@ -187,7 +236,35 @@ pub fn manifest(renderer: &Renderer, spec: &DatasetSpec, output: &OutputOptions)
             "infrared": "infrared/NNNNNN.png",
             "labels": "labels.csv",
         },
-    })
+    });
+    if output.writes_ground_truth(renderer) {
+        let objects = renderer.objects();
+        let regions = objects.iter().map(|o| o.keypoints().len()).max().unwrap_or(0);
+        let multi = objects.len() > 1;
+        manifest["objects_mode"] = serde_json::json!(if multi { "multi" } else { "single" });
+        manifest["objects"] = objects.iter().map(super::objects::ObjectModel::to_json).collect();
+        manifest["ground_truth"] = manifest_section(XyzEncoding::for_objects(objects), regions);
+        if multi {
+            manifest["scene_objects"] = serde_json::json!({
+                "target": "object 1, posed as in a single-object data set (labels.csv)",
+                "others": "uniform orientation over SO(3), depth uniform on the target's range, image position aimed within 0.9 x the sum of the projected bounding radii of the target's with probability aimed_share, else uniform; at least half the bounding disc in view; bounding spheres at least clearance_m apart; an object that finds no place in 200 draws is left out (no objects.csv row)",
+                "aimed_share": AIMED_SHARE,
+                "clearance_m": CLEARANCE_M,
+            });
+        }
+        if let Some(files) = manifest["files"].as_object_mut() {
+            for (key, value) in [
+                ("mask", "mask/NNNNNN.png"),
+                ("xyz", "xyz/NNNNNN.png"),
+                ("srm", "srm/NNNNNN.png"),
+                ("objects", "objects.csv"),
+                ("models", "models/obj_NNNNNN.ply"),
+            ] {
+                files.insert(key.into(), value.into());
+            }
+        }
+    }
+    manifest
 }
 
 fn io_error(path: &Path, e: &std::io::Error) -> RenderError {
@@ -221,6 +298,18 @@ pub fn write_dataset(
     for dir in [&visible_dir, &infrared_dir] {
         fs::create_dir_all(dir).map_err(|e| io_error(dir, &e))?;
     }
+    let truth = output.writes_ground_truth(renderer);
+    let (mask_dir, xyz_dir, srm_dir, models_dir) =
+        (out.join("mask"), out.join("xyz"), out.join("srm"), out.join("models"));
+    let encoding = XyzEncoding::for_objects(renderer.objects());
+    if truth {
+        for dir in [&mask_dir, &xyz_dir, &srm_dir, &models_dir] {
+            fs::create_dir_all(dir).map_err(|e| io_error(dir, &e))?;
+        }
+        for object in renderer.objects() {
+            write_file(&models_dir.join(model_file_name(object.id())), object.to_ply().as_bytes())?;
+        }
+    }
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(n) = output.threads {
         builder = builder.num_threads(n.max(1));
@@ -232,7 +321,7 @@ pub fn write_dataset(
     {
         bar.set_style(style.progress_chars("=> "));
     }
-    let rows: Vec<Result<String, RenderError>> = pool.install(|| {
+    let rows: Vec<Result<(String, String), RenderError>> = pool.install(|| {
         (0..spec.count)
             .into_par_iter()
             .map(|index| {
@@ -249,8 +338,24 @@ pub fn write_dataset(
                 let ir_path = infrared_dir.join(&name);
                 let ir = pair.frame.infrared.to_png().map_err(|e| png_error(ir_path.clone(), e))?;
                 write_file(&ir_path, &ir)?;
+                let mut object_rows = String::new();
+                if truth {
+                    let gt = renderer.ground_truth(&pair.poses, factor);
+                    for (dir, png) in [
+                        (&mask_dir, gt.mask_image().to_png()),
+                        (&srm_dir, gt.regions_image().to_png()),
+                        (&xyz_dir, gt.xyz_image(encoding).to_png()),
+                    ] {
+                        let path = dir.join(&name);
+                        write_file(&path, &png.map_err(|e| png_error(path.clone(), e))?)?;
+                    }
+                    for o in &gt.objects {
+                        let name = renderer.objects().iter().find(|m| m.id() == o.id).map_or("", |m| m.name());
+                        let _ = writeln!(object_rows, "{}", object_row(index, name, o));
+                    }
+                }
                 bar.inc(1);
-                Ok(label_row(spec, &pair.scene))
+                Ok((label_row(spec, &pair.scene), object_rows))
             })
             .collect()
     });
@@ -258,10 +363,17 @@ pub fn write_dataset(
     let mut labels = String::with_capacity(rows.len() * 128);
     labels.push_str(LABELS_HEADER);
     labels.push('\n');
+    let mut objects = String::from(OBJECTS_HEADER);
+    objects.push('\n');
     for row in rows {
-        let _ = writeln!(labels, "{}", row?);
+        let (label, object_rows) = row?;
+        let _ = writeln!(labels, "{label}");
+        objects.push_str(&object_rows);
     }
     write_file(&out.join("labels.csv"), labels.as_bytes())?;
+    if truth {
+        write_file(&out.join("objects.csv"), objects.as_bytes())?;
+    }
     let mut manifest_text = serde_json::to_string_pretty(&manifest(renderer, spec, output))
         .map_err(|e| RenderError::Settings(format!("cannot write the manifest: {e}")))?;
     manifest_text.push('\n');

@@ -1,7 +1,9 @@
 //! The two image types of a pair and their PNG form.
 //!
 //! Visible: 8-bit RGB, sRGB-encoded. Infrared: 14-bit counts in a 16-bit
-//! greyscale PNG (the top two bits are zero). PNG encoding is done by the
+//! greyscale PNG (the top two bits are zero). The ground-truth maps (see
+//! `ground_truth`) are 16-bit greyscale (mask, surface regions) and 16-bit
+//! RGB (model coordinates). PNG encoding is done by the
 //! `png` crate with fixed settings, so equal pixels give equal bytes.
 
 use std::fmt;
@@ -183,6 +185,42 @@ impl Grey16Image {
     }
 }
 
+/// A 16-bit RGB image, rows top to bottom, `3·width·height` samples (the
+/// model-coordinate map's form).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rgb16Image {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `R, G, B` per pixel, row-major.
+    pub data: Vec<u16>,
+}
+
+impl Rgb16Image {
+    /// An all-zero image.
+    #[must_use]
+    pub fn new(width: u32, height: u32) -> Self {
+        Self { width, height, data: vec![0; width as usize * height as usize * 3] }
+    }
+
+    /// The PNG file bytes (16-bit RGB, big-endian as PNG requires).
+    pub fn to_png(&self) -> Result<Vec<u8>, PngError> {
+        let bytes: Vec<u8> = self.data.iter().flat_map(|v| v.to_be_bytes()).collect();
+        encode(self.width, self.height, png::ColorType::Rgb, png::BitDepth::Sixteen, &bytes)
+    }
+
+    /// Reads a 16-bit RGB PNG.
+    pub fn from_png(bytes: &[u8]) -> Result<Self, PngError> {
+        let (info, data) = decode(bytes)?;
+        if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Sixteen {
+            return Err(PngError(format!("expected 16-bit RGB, found {:?} {:?}", info.bit_depth, info.color_type)));
+        }
+        let data = data.chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect();
+        Ok(Self { width: info.width, height: info.height, data })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -204,6 +242,14 @@ mod tests {
         let bytes = grey.to_png().unwrap_or_default();
         assert_eq!(Grey16Image::from_png(&bytes), Ok(grey));
         assert!(RgbImage::from_png(&bytes).is_err());
+
+        let mut rgb16 = Rgb16Image::new(3, 2);
+        for (i, v) in rgb16.data.iter_mut().enumerate() {
+            *v = (i as u16).wrapping_mul(4099);
+        }
+        let bytes = rgb16.to_png().unwrap_or_default();
+        assert_eq!(Rgb16Image::from_png(&bytes), Ok(rgb16));
+        assert!(Grey16Image::from_png(&bytes).is_err() && RgbImage::from_png(&bytes).is_err());
         assert!(RgbImage::from_png(b"not a png").is_err());
     }
 

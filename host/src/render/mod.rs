@@ -23,14 +23,23 @@
 //! [`renderer::Renderer::render`] (shadow map, thermal balance, z-buffer,
 //! shading, sensors) → [`condition`] (the paper's perturbations) →
 //! [`dataset::write_dataset`] (PNGs, `labels.csv`, `manifest.json`).
+//!
+//! For the implicit-pose family (GDR-Net style) the renderer also knows
+//! several [`objects`] (the spacecraft, a rocket body, a panel fragment),
+//! places them together ([`scene::sample_companions`]) and gives
+//! [`ground_truth`] beside each pair: instance mask, model-coordinate map,
+//! surface-region map, boxes and visibility. Single-object output without
+//! ground truth is byte-identical to what it was before these existed.
 
 pub mod cli;
 pub mod condition;
 pub mod dataset;
+pub mod ground_truth;
 pub mod image;
 pub mod import;
 pub mod material;
 pub mod mesh;
+pub mod objects;
 mod raster;
 pub mod renderer;
 mod rng;
@@ -43,10 +52,12 @@ use std::path::PathBuf;
 
 pub use condition::Condition;
 pub use dataset::{DatasetSpec, OutputOptions, Pair, render_pair, write_dataset};
-pub use image::{Grey16Image, RgbImage};
+pub use ground_truth::{GroundTruth, ObjectTruth, XyzEncoding};
+pub use image::{Grey16Image, Rgb16Image, RgbImage};
 pub use mesh::{Mesh, MeshError};
+pub use objects::{ObjectModel, Symmetry, catalogue};
 pub use renderer::{Frame, RenderSettings, Renderer};
-pub use scene::{PairKey, Scene, Split, sample_scene};
+pub use scene::{PairKey, Scene, Split, sample_companions, sample_scene};
 pub use spacecraft::default_spacecraft;
 pub use thermal::IrCalibration;
 

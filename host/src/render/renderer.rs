@@ -19,12 +19,26 @@
 //! [`super::thermal`]), averaged over the samples of a pixel, blurred by a
 //! Gaussian PSF, plus NETD noise, as 14-bit counts. Nothing in it reads the
 //! visible exposure or light level.
+//!
+//! **Several objects.** A renderer made by [`Renderer::with_objects`] holds
+//! several [`ObjectModel`]s; [`Renderer::render_objects`] draws each at its
+//! own pose through one z-buffer and one shadow map (so they occlude and
+//! shadow each other, and their facets exchange no heat), and
+//! [`Renderer::ground_truth`] gives the per-pixel labels of the same poses
+//! (see [`super::ground_truth`]). With one object (every renderer made by
+//! [`Renderer::new`]) the arithmetic is the single-target renderer's, step
+//! for step, so its images are byte-identical to it.
 
-use orbpose_core::pose::Camera;
+use std::ops::Range;
 
+use orbpose_core::pose::{Camera, Pose};
+
+use super::RenderError;
+use super::ground_truth::{GroundTruth, ObjectTruth};
 use super::image::{Grey16Image, RgbImage};
 use super::material::INTERIOR_TEMPERATURE_K;
 use super::mesh::{Mesh, MeshError, add, cross, dot, normalize, scale, sub};
+use super::objects::{DEFAULT_REGIONS, ObjectModel, SPACECRAFT_ID, Symmetry};
 use super::raster::{ShadowMap, clip_near, rasterize};
 use super::rng::Purpose;
 use super::scene::Scene;
@@ -40,6 +54,10 @@ const ADC_MAX: f64 = 4095.0;
 const NEAR_M: f64 = 0.05;
 /// Stars in a 640×512 frame (scaled with the area).
 const STARS_PER_640X512: f64 = 200.0;
+/// `R` (rows first) and `t` of a pose, in `f64`.
+type Rigid64 = ([[f64; 3]; 3], [f64; 3]);
+/// Largest shadow map a multi-object scene is given, texels a side.
+const MAX_SCENE_SHADOW_MAP: f64 = 4096.0;
 
 /// How pairs are rendered.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,6 +149,10 @@ struct Facet {
     vertex_normals: [[f64; 3]; 3],
     smooth: bool,
     material: usize,
+    /// Index of its triangle in the renderer's mesh.
+    triangle: u32,
+    /// Index of its object in the renderer's objects.
+    part: u16,
     /// Barycentric helpers: `e1, e2` and `1 / (d00·d11 − d01²)`.
     e1: [f64; 3],
     e2: [f64; 3],
@@ -157,12 +179,24 @@ impl Facet {
     }
 }
 
-/// Renders pairs of one target with fixed settings.
+/// Where one object lies in the renderer's mesh.
+#[derive(Debug, Clone)]
+struct Part {
+    vertices: Range<usize>,
+    triangles: Range<usize>,
+    /// Bounding radius about its body origin, metres.
+    radius: f64,
+}
+
+/// Renders pairs of one target (or of several objects) with fixed settings.
 #[derive(Debug, Clone)]
 pub struct Renderer {
+    /// Every object's mesh, concatenated in object order.
     mesh: Mesh,
     settings: RenderSettings,
     radius: f64,
+    objects: Vec<ObjectModel>,
+    parts: Vec<Part>,
     /// Body-frame area of each triangle, m².
     areas: Vec<f64>,
     /// 12-bit linear → 8-bit sRGB.
@@ -199,9 +233,58 @@ pub(crate) fn srgb_decode(code: u8) -> f64 {
 }
 
 impl Renderer {
-    /// A renderer of `mesh` (validated here) with `settings`.
+    /// A renderer of `mesh` (validated here) with `settings`: one object,
+    /// id 1, named "target", [`DEFAULT_REGIONS`] surface regions.
     pub fn new(mesh: Mesh, settings: RenderSettings) -> Result<Self, MeshError> {
         mesh.validate()?;
+        let part = Part { vertices: 0..mesh.positions.len(), triangles: 0..mesh.triangles.len(), radius: 0.0 };
+        let object =
+            ObjectModel::from_valid_mesh(SPACECRAFT_ID, "target", mesh.clone(), Symmetry::None, DEFAULT_REGIONS);
+        Ok(Self::build(mesh, vec![object], vec![part], settings))
+    }
+
+    /// A renderer of several objects, the first the primary target (whose
+    /// pose the labels give): each keeps its id, its body frame and its
+    /// materials. Errors: no objects, two with one id, more than 65 535.
+    pub fn with_objects(objects: Vec<ObjectModel>, settings: RenderSettings) -> Result<Self, RenderError> {
+        if objects.is_empty() || objects.len() > usize::from(u16::MAX) {
+            return Err(RenderError::Settings(format!("{} objects: 1 to 65535 are supported", objects.len())));
+        }
+        for (i, o) in objects.iter().enumerate() {
+            if objects[..i].iter().any(|p| p.id() == o.id()) {
+                return Err(RenderError::Settings(format!("two objects have the id {}", o.id())));
+            }
+        }
+        let mut mesh = Mesh::default();
+        let mut parts = Vec::with_capacity(objects.len());
+        for o in &objects {
+            let m = o.mesh();
+            let (v0, m0, n0, t0) =
+                (mesh.positions.len() as u32, mesh.materials.len() as u32, mesh.node_count, mesh.triangles.len());
+            mesh.positions.extend_from_slice(&m.positions);
+            mesh.normals.extend_from_slice(&m.normals);
+            mesh.materials.extend(m.materials.iter().cloned());
+            mesh.node_count += m.node_count;
+            mesh.triangles.extend(m.triangles.iter().map(|t| super::mesh::Triangle {
+                vertices: t.vertices.map(|v| v + v0),
+                material: t.material + m0,
+                node: t.node + n0,
+                smooth: t.smooth,
+            }));
+            parts.push(Part {
+                vertices: v0 as usize..mesh.positions.len(),
+                triangles: t0..mesh.triangles.len(),
+                radius: 0.0,
+            });
+        }
+        mesh.validate().map_err(RenderError::Mesh)?;
+        Ok(Self::build(mesh, objects, parts, settings))
+    }
+
+    fn build(mesh: Mesh, objects: Vec<ObjectModel>, mut parts: Vec<Part>, settings: RenderSettings) -> Self {
+        for (part, object) in parts.iter_mut().zip(&objects) {
+            part.radius = object.mesh().bounding_radius();
+        }
         let areas = mesh
             .triangles
             .iter()
@@ -217,7 +300,8 @@ impl Renderer {
             (0..=reach).map(|i| libm::exp(-0.5 * (i as f64 / sigma) * (i as f64 / sigma))).collect();
         let total = blur.first().copied().unwrap_or(1.0) + 2.0 * blur.iter().skip(1).sum::<f64>();
         blur.iter_mut().for_each(|w| *w /= total);
-        Ok(Self { radius: mesh.bounding_radius(), mesh, settings, areas, srgb, blur })
+        let radius = parts.first().map_or(0.0, |p| p.radius);
+        Self { radius, mesh, settings, objects, parts, areas, srgb, blur }
     }
 
     /// The settings.
@@ -232,23 +316,39 @@ impl Renderer {
         &self.mesh
     }
 
-    /// Bounding radius of the target about its body origin, metres.
+    /// Bounding radius of the target (the first object) about its body
+    /// origin, metres.
     #[must_use]
     pub fn radius(&self) -> f64 {
         self.radius
     }
 
-    /// Renders `scene`.
+    /// The objects, in the order [`Renderer::render_objects`] takes poses.
+    #[must_use]
+    pub fn objects(&self) -> &[ObjectModel] {
+        &self.objects
+    }
+
+    /// Bounding radius of each object about its body origin, metres.
+    #[must_use]
+    pub fn radii(&self) -> Vec<f64> {
+        self.parts.iter().map(|p| p.radius).collect()
+    }
+
+    /// Renders `scene`: the first object at `scene.pose`, alone.
     #[must_use]
     pub fn render(&self, scene: &Scene) -> Frame {
-        let facets = self.facets(scene);
-        let shadow = ShadowMap::new(
-            facets.iter().map(|f| f.corners),
-            scene.sun,
-            scene.pose.translation.map(f64::from),
-            self.radius,
-            self.settings.shadow_map_size as usize,
-        );
+        self.render_objects(scene, &[Some(scene.pose)])
+    }
+
+    /// Renders `scene` with object `k` at `poses[k]` (absent where `None`
+    /// or past the end); `scene.pose` is not used. Lighting, stars and noise
+    /// come from `scene`.
+    #[must_use]
+    pub fn render_objects(&self, scene: &Scene, poses: &[Option<Pose>]) -> Frame {
+        let facets = self.facets(poses);
+        let (centre, radius, size) = self.shadow_extent(poses);
+        let shadow = ShadowMap::new(facets.iter().map(|f| f.corners), scene.sun, centre, radius, size);
         let temperatures = self.temperatures(scene, &facets, &shadow);
         let radiance: Vec<f64> = self
             .mesh
@@ -288,7 +388,7 @@ impl Renderer {
                         }
                         let Some(facet) = facets.get(id as usize) else { continue };
                         hits += 1;
-                        ir += radiance.get(id as usize).copied().unwrap_or(0.0);
+                        ir += radiance.get(facet.triangle as usize).copied().unwrap_or(0.0);
                         if light > 0.0 {
                             let inv_z = keys.get(i).copied().unwrap_or(1.0);
                             let ray = [(px as f64 + 0.5 - cx) / fx, (py as f64 + 0.5 - cy) / fy, 1.0];
@@ -314,38 +414,166 @@ impl Renderer {
         Frame { visible, infrared, coverage, temperatures }
     }
 
-    /// The mesh in the camera frame.
-    fn facets(&self, scene: &Scene) -> Vec<Facet> {
-        let r = scene.pose.euler.to_matrix().map(|row| row.map(f64::from));
-        let t = scene.pose.translation.map(f64::from);
-        let rotate = |p: [f64; 3]| [dot(r[0], p), dot(r[1], p), dot(r[2], p)];
-        let positions: Vec<[f64; 3]> = self.mesh.positions.iter().map(|&p| add(rotate(p), t)).collect();
-        let normals: Vec<[f64; 3]> = self.mesh.normals.iter().map(|&n| normalize(rotate(n))).collect();
-        self.mesh
-            .triangles
-            .iter()
-            .map(|tri| {
-                let corners = tri.vertices.map(|v| positions.get(v as usize).copied().unwrap_or([0.0; 3]));
-                let vertex_normals = tri.vertices.map(|v| normals.get(v as usize).copied().unwrap_or([0.0; 3]));
-                let e1 = sub(corners[1], corners[0]);
-                let e2 = sub(corners[2], corners[0]);
-                let (d00, d01, d11) = (dot(e1, e1), dot(e1, e2), dot(e2, e2));
-                let den = d00 * d11 - d01 * d01;
-                Facet {
-                    corners,
-                    normal: normalize(cross(e1, e2)),
-                    vertex_normals,
-                    smooth: tri.smooth,
-                    material: tri.material as usize,
-                    e1,
-                    e2,
-                    d00,
-                    d01,
-                    d11,
-                    inv_den: if den.abs() > 1e-300 { 1.0 / den } else { 0.0 },
-                }
+    /// The per-pixel ground truth of object `k` at `poses[k]` (absent where
+    /// `None` or past the end), on the stored grid: the output size divided
+    /// by `factor` (the `--downscale`), through the stored camera. Each
+    /// label is that of the surface seen through the stored pixel's centre
+    /// (point-sampled, never averaged: the centre of the `factor × factor`
+    /// block the stored visible pixel averages).
+    #[must_use]
+    pub fn ground_truth(&self, poses: &[Option<Pose>], factor: u32) -> GroundTruth {
+        let s = self.settings;
+        let f = factor.max(1);
+        let (gw, gh) = (s.width / f, s.height / f);
+        let (w, h) = (gw as usize, gh as usize);
+        let camera = s.camera().resampled(gw, gh);
+        let (fx, fy, cx, cy) = (f64::from(camera.fx), f64::from(camera.fy), f64::from(camera.cx), f64::from(camera.cy));
+        let facets = self.facets(poses);
+        let (ids, keys) = self.rasterize_camera(&facets, &camera, w, h);
+        // Per object: R and t in f64, exactly the rendered f32 pose.
+        let frames: Vec<Option<Rigid64>> = (0..self.parts.len())
+            .map(|k| {
+                poses
+                    .get(k)
+                    .copied()
+                    .flatten()
+                    .map(|p| (p.euler.to_matrix().map(|row| row.map(f64::from)), p.translation.map(f64::from)))
             })
-            .collect()
+            .collect();
+        let mut truth = GroundTruth::empty(gw, gh);
+        let mut visible = vec![0u64; self.parts.len()];
+        let mut boxes: Vec<Option<[u32; 4]>> = vec![None; self.parts.len()];
+        for (i, &id) in ids.iter().enumerate() {
+            let Some(facet) = facets.get(id as usize) else { continue };
+            let k = usize::from(facet.part);
+            let (Some(Some((r, t))), Some(object)) = (frames.get(k), self.objects.get(k)) else { continue };
+            let (x, y) = (i % w, i / w);
+            let ray = [(x as f64 + 0.5 - cx) / fx, (y as f64 + 0.5 - cy) / fy, 1.0];
+            // The ray's hit on the facet's plane; 1/z where it grazes.
+            let along = dot(facet.normal, ray);
+            let depth = if along.abs() > 1e-9 {
+                dot(facet.normal, facet.corners[0]) / along
+            } else {
+                1.0 / keys.get(i).copied().unwrap_or(1.0).max(1e-12)
+            };
+            let d = sub(scale(ray, depth), *t);
+            let body = [0, 1, 2].map(|c| r[0][c] * d[0] + r[1][c] * d[1] + r[2][c] * d[2]);
+            truth.mask[i] = object.id();
+            truth.xyz[i] = body.map(|v| v as f32);
+            truth.regions[i] = nearest_keypoint(object.keypoints(), body);
+            visible[k] += 1;
+            let (x, y) = (x as u32, y as u32);
+            boxes[k] = Some(match boxes[k] {
+                None => [x, y, x + 1, y + 1],
+                Some([x0, y0, x1, y1]) => [x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1)],
+            });
+        }
+        let mut alone = vec![false; w * h];
+        for (k, (part, object)) in self.parts.iter().zip(&self.objects).enumerate() {
+            let (Some(Some(pose)), Some(Some((r, t)))) = (poses.get(k), frames.get(k)) else { continue };
+            alone.iter_mut().for_each(|c| *c = false);
+            for facet in facets.iter().filter(|f| usize::from(f.part) == k) {
+                rasterize_facet(facet, &camera, w, h, |i, _| alone[i] = true);
+            }
+            let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+            for p in self.mesh.positions.get(part.vertices.clone()).unwrap_or_default() {
+                let q = add([dot(r[0], *p), dot(r[1], *p), dot(r[2], *p)], *t);
+                if q[2] >= NEAR_M {
+                    let (u, v) = (fx * q[0] / q[2] + cx, fy * q[1] / q[2] + cy);
+                    lo = [lo[0].min(u), lo[1].min(v)];
+                    hi = [hi[0].max(u), hi[1].max(v)];
+                }
+            }
+            truth.objects.push(ObjectTruth {
+                id: object.id(),
+                pose: *pose,
+                visible_pixels: visible[k],
+                amodal_pixels: alone.iter().filter(|&&c| c).count() as u64,
+                visible_box: boxes[k],
+                amodal_box: (lo[0] <= hi[0]).then_some([lo[0], lo[1], hi[0], hi[1]]),
+            });
+        }
+        truth
+    }
+
+    /// The shadow map's centre, radius and size for `poses`: the present
+    /// object's own when there is one, else a sphere around all of them
+    /// with texels no larger than for the largest alone (up to 4096 a side).
+    fn shadow_extent(&self, poses: &[Option<Pose>]) -> ([f64; 3], f64, usize) {
+        let size = self.settings.shadow_map_size as usize;
+        let present: Vec<([f64; 3], f64)> = self
+            .parts
+            .iter()
+            .zip(poses)
+            .filter_map(|(part, pose)| pose.map(|p| (p.translation.map(f64::from), part.radius)))
+            .collect();
+        match present.as_slice() {
+            [] => ([0.0; 3], self.radius, size),
+            [(centre, radius)] => (*centre, *radius, size),
+            _ => {
+                let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+                for (c, r) in &present {
+                    for k in 0..3 {
+                        lo[k] = lo[k].min(c[k] - r);
+                        hi[k] = hi[k].max(c[k] + r);
+                    }
+                }
+                let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+                let radius =
+                    present.iter().map(|(c, r)| dot(sub(*c, centre), sub(*c, centre)).sqrt() + r).fold(0.0, f64::max);
+                let largest = present.iter().map(|p| p.1).fold(1e-9, f64::max);
+                let scaled = libm::ceil(size as f64 * radius / largest)
+                    .clamp(size as f64, MAX_SCENE_SHADOW_MAP.max(size as f64));
+                (centre, radius, scaled as usize)
+            }
+        }
+    }
+
+    /// The present objects' triangles in the camera frame, in mesh order.
+    fn facets(&self, poses: &[Option<Pose>]) -> Vec<Facet> {
+        let mut facets = Vec::with_capacity(self.mesh.triangles.len());
+        for (part_index, (part, pose)) in self.parts.iter().zip(poses).enumerate() {
+            let Some(pose) = pose else { continue };
+            self.part_facets(part_index as u16, part, pose, &mut facets);
+        }
+        facets
+    }
+
+    /// Object `part_index`'s triangles at `pose`, appended to `facets`.
+    fn part_facets(&self, part_index: u16, part: &Part, pose: &Pose, facets: &mut Vec<Facet>) {
+        let r = pose.euler.to_matrix().map(|row| row.map(f64::from));
+        let t = pose.translation.map(f64::from);
+        let rotate = |p: [f64; 3]| [dot(r[0], p), dot(r[1], p), dot(r[2], p)];
+        let v0 = part.vertices.start;
+        let vertices = self.mesh.positions.get(part.vertices.clone()).unwrap_or_default();
+        let positions: Vec<[f64; 3]> = vertices.iter().map(|&p| add(rotate(p), t)).collect();
+        let vertex_normals = self.mesh.normals.get(part.vertices.clone()).unwrap_or_default();
+        let normals: Vec<[f64; 3]> = vertex_normals.iter().map(|&n| normalize(rotate(n))).collect();
+        let triangles = self.mesh.triangles.get(part.triangles.clone()).unwrap_or_default();
+        facets.extend(triangles.iter().enumerate().map(|(k, tri)| {
+            let local = |v: u32| (v as usize).wrapping_sub(v0);
+            let corners = tri.vertices.map(|v| positions.get(local(v)).copied().unwrap_or([0.0; 3]));
+            let vertex_normals = tri.vertices.map(|v| normals.get(local(v)).copied().unwrap_or([0.0; 3]));
+            let e1 = sub(corners[1], corners[0]);
+            let e2 = sub(corners[2], corners[0]);
+            let (d00, d01, d11) = (dot(e1, e1), dot(e1, e2), dot(e2, e2));
+            let den = d00 * d11 - d01 * d01;
+            Facet {
+                corners,
+                normal: normalize(cross(e1, e2)),
+                vertex_normals,
+                smooth: tri.smooth,
+                material: tri.material as usize,
+                triangle: (part.triangles.start + k) as u32,
+                part: part_index,
+                e1,
+                e2,
+                d00,
+                d01,
+                d11,
+                inv_den: if den.abs() > 1e-300 { 1.0 / den } else { 0.0 },
+            }
+        }));
     }
 
     /// Steady-state temperature of each thermal node (see `thermal`).
@@ -354,7 +582,9 @@ impl Renderer {
         // Written out: `powi`'s order of multiplications is unspecified.
         let t2 = INTERIOR_TEMPERATURE_K * INTERIOR_TEMPERATURE_K;
         let interior = STEFAN_BOLTZMANN * t2 * t2;
-        for ((tri, facet), &area) in self.mesh.triangles.iter().zip(facets).zip(&self.areas) {
+        for facet in facets {
+            let Some(tri) = self.mesh.triangles.get(facet.triangle as usize) else { continue };
+            let area = self.areas.get(facet.triangle as usize).copied().unwrap_or(0.0);
             let Some(m) = self.mesh.materials.get(tri.material as usize) else { continue };
             let Some(node) = sums.get_mut(tri.node as usize) else { continue };
             let facing = |d: [f64; 3]| {
@@ -390,23 +620,12 @@ impl Renderer {
         let mut ids = vec![u32::MAX; sw * sh];
         let mut keys = vec![0.0f64; sw * sh];
         for (id, facet) in facets.iter().enumerate() {
-            let (poly, n) = clip_near(facet.corners, NEAR_M);
-            if n < 3 {
-                continue;
-            }
-            let mut screen = [[0.0; 3]; 4];
-            for (k, p) in poly.iter().take(n).enumerate() {
-                let Some([u, v]) = camera.project([p[0] as f32, p[1] as f32, p[2] as f32]) else { continue };
-                screen[k] = [f64::from(u), f64::from(v), 1.0 / p[2]];
-            }
-            for k in 1..n - 1 {
-                rasterize(sw, sh, [screen[0], screen[k], screen[k + 1]], |i, key| {
-                    if key > keys[i] {
-                        keys[i] = key;
-                        ids[i] = id as u32;
-                    }
-                });
-            }
+            rasterize_facet(facet, camera, sw, sh, |i, key| {
+                if key > keys[i] {
+                    keys[i] = key;
+                    ids[i] = id as u32;
+                }
+            });
         }
         (ids, keys)
     }
@@ -506,6 +725,36 @@ impl Renderer {
             *out = cal.counts(l + noise);
         }
         image
+    }
+}
+
+/// The 1-based index of the keypoint nearest to `p` (the first of equals);
+/// 0 when there are none.
+fn nearest_keypoint(keypoints: &[[f64; 3]], p: [f64; 3]) -> u16 {
+    let mut best = (0u16, f64::INFINITY);
+    for (k, &q) in keypoints.iter().enumerate() {
+        let d = dot(sub(p, q), sub(p, q));
+        if d < best.1 {
+            best = ((k + 1).min(usize::from(u16::MAX)) as u16, d);
+        }
+    }
+    best.0
+}
+
+/// Calls `covered(sample, 1/z)` for every sample of a `sw × sh` image
+/// through `camera` that the facet's part in front of the near plane covers.
+fn rasterize_facet(facet: &Facet, camera: &Camera, sw: usize, sh: usize, mut covered: impl FnMut(usize, f64)) {
+    let (poly, n) = clip_near(facet.corners, NEAR_M);
+    if n < 3 {
+        return;
+    }
+    let mut screen = [[0.0; 3]; 4];
+    for (k, p) in poly.iter().take(n).enumerate() {
+        let Some([u, v]) = camera.project([p[0] as f32, p[1] as f32, p[2] as f32]) else { continue };
+        screen[k] = [f64::from(u), f64::from(v), 1.0 / p[2]];
+    }
+    for k in 1..n - 1 {
+        rasterize(sw, sh, [screen[0], screen[k], screen[k + 1]], &mut covered);
     }
 }
 

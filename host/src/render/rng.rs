@@ -2,10 +2,11 @@
 //!
 //! Every random decision about pair `i` of split `s` under master seed `S`
 //! comes from its own PCG-64 stream, keyed by `(S, s, i, purpose)`: the pose
-//! and lighting, the star field, the visible sensor noise, the IR noise and
-//! the perturbation each draw from a different stream. So pair `i` is the
-//! same whether it is rendered alone, first, last or on another thread, and
-//! switching the star field off does not shift the noise of anything else.
+//! and lighting, the star field, the visible sensor noise, the IR noise, the
+//! perturbation and the other objects' poses each draw from a different
+//! stream. So pair `i` is the same whether it is rendered alone, first, last
+//! or on another thread, and switching the star field off does not shift the
+//! noise of anything else.
 //!
 //! Only integer arithmetic, IEEE-exact `+ - * / sqrt` and `libm` (pure Rust,
 //! the same bits on every target) turn the streams into numbers; `std`'s
@@ -28,6 +29,8 @@ pub(crate) enum Purpose {
     InfraredNoise = 4,
     /// Noise of the visible perturbation conditions.
     Perturbation = 5,
+    /// Poses of the other objects of a multi-object scene.
+    Objects = 6,
 }
 
 /// SplitMix64's finaliser: a bijection on `u64` that mixes every input bit

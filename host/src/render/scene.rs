@@ -13,8 +13,21 @@
 //! - **Earth**: uniform over the sphere, filling with an albedo fraction
 //!   uniform on 0–0.3 of the sunlight (visible and IR) and its own 237 W/m²
 //!   of IR (IR only).
+//!
+//! **Multi-object scenes** ([`sample_companions`]) keep all of the above for
+//! the target and add the other objects from the pair's own `Objects`
+//! stream, one after another: each gets a uniformly random orientation
+//! (over all of SO(3): debris tumbles), a depth uniform on the same 2–4 m,
+//! and an image position for its body origin that is, with probability
+//! [`AIMED_SHARE`], within 0.9 × the sum of its and the target's projected
+//! bounding radii of the target's image (so that one hides the other), else
+//! uniform; at least half its bounding disc stays in the image. A draw is
+//! rejected when its bounding sphere comes within [`CLEARANCE_M`] of an
+//! object already placed (so no two objects intersect in 3D), and redrawn
+//! up to [`PLACEMENT_TRIES`] times; an object that finds no place is left
+//! out of the scene.
 
-use orbpose_core::pose::{Camera, Euler, Pose};
+use orbpose_core::pose::{Camera, Euler, Mat3, Pose};
 
 use super::mesh::normalize;
 use super::rng::{PairRng, Purpose};
@@ -27,6 +40,12 @@ pub const DEPTH_RANGE_M: (f64, f64) = (2.0, 4.0);
 pub const SUN_CONE_DEG: f64 = 75.0;
 /// Largest Earth-albedo fill, as a fraction of the sunlight.
 pub const MAX_EARTH_ALBEDO: f64 = 0.3;
+/// Share of the other objects of a multi-object scene aimed at the target.
+pub const AIMED_SHARE: f64 = 0.6;
+/// Least gap between two objects' bounding spheres, metres.
+pub const CLEARANCE_M: f64 = 0.02;
+/// Draws per object before it is left out of a multi-object scene.
+pub const PLACEMENT_TRIES: u32 = 200;
 
 /// Which part of the data set a pair belongs to. Each split draws from
 /// streams keyed by its own tag, so for one master seed no test pair is a
@@ -164,6 +183,81 @@ pub fn sample_scene(key: PairKey, camera: &Camera, radius: f64, earth: bool) -> 
     Scene { key, pose: Pose { translation, euler }, sun, earth, visible_light: 1.0 }
 }
 
+/// A rotation uniform over SO(3) (Shoemake's unit quaternion), as Euler
+/// angles in core's convention.
+fn uniform_rotation(rng: &mut PairRng) -> Euler {
+    let (u1, u2, u3) = (rng.uniform(), rng.uniform(), rng.uniform());
+    let tau = 2.0 * std::f64::consts::PI;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    let (x, y, z, w) =
+        (a * libm::sin(tau * u2), a * libm::cos(tau * u2), b * libm::sin(tau * u3), b * libm::cos(tau * u3));
+    let m = [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ];
+    let m: Mat3 = m.map(|row| row.map(|v| v as f32));
+    Euler::from_matrix(&m)
+}
+
+/// Poses of the other objects of pair `key`'s multi-object scene (see the
+/// module docs): `radii[k]` is the bounding radius of the `k`-th of them,
+/// `target` and `target_radius` the target's pose and radius (from
+/// [`sample_scene`]). `None` for an object that found no place.
+#[must_use]
+pub fn sample_companions(
+    key: PairKey,
+    camera: &Camera,
+    target: &Pose,
+    target_radius: f64,
+    radii: &[f64],
+) -> Vec<Option<Pose>> {
+    let mut rng = key.rng(Purpose::Objects);
+    let (fx, fy, cx, cy) = (f64::from(camera.fx), f64::from(camera.fy), f64::from(camera.cx), f64::from(camera.cy));
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    let centre = target.translation.map(f64::from);
+    let target_px = fx * target_radius / centre[2].max(1e-6);
+    let target_uv = [fx * centre[0] / centre[2].max(1e-6) + cx, fy * centre[1] / centre[2].max(1e-6) + cy];
+    let mut placed: Vec<([f64; 3], f64)> = vec![(centre, target_radius)];
+    let mut poses = Vec::with_capacity(radii.len());
+    for &radius in radii {
+        let mut found = None;
+        for _ in 0..PLACEMENT_TRIES {
+            let euler = uniform_rotation(&mut rng);
+            let z = rng.uniform_in(DEPTH_RANGE_M.0, DEPTH_RANGE_M.1);
+            let aimed = rng.uniform() < AIMED_SHARE;
+            let (p, q, phi) = (rng.uniform(), rng.uniform(), rng.uniform());
+            let r_px = fx * radius / z;
+            let (u_lo, u_hi) = centre_range(w, 0.5 * r_px, cx);
+            let (v_lo, v_hi) = centre_range(h, 0.5 * r_px, cy);
+            let (u, v) = if aimed {
+                let reach = 0.9 * (target_px + r_px) * p.sqrt();
+                let angle = 2.0 * std::f64::consts::PI * phi;
+                (target_uv[0] + reach * libm::cos(angle), target_uv[1] + reach * libm::sin(angle))
+            } else {
+                (u_lo + (u_hi - u_lo) * p, v_lo + (v_hi - v_lo) * q)
+            };
+            if !(u_lo..=u_hi).contains(&u) || !(v_lo..=v_hi).contains(&v) {
+                continue;
+            }
+            let t = [(u - cx) * z / fx, (v - cy) * z / fy, z];
+            let clear = placed.iter().all(|&(c, r)| {
+                let d = [t[0] - c[0], t[1] - c[1], t[2] - c[2]];
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() >= r + radius + CLEARANCE_M
+            });
+            if clear {
+                let translation = t.map(|v| v as f32);
+                // Keep the check on the f32 position actually rendered.
+                placed.push((translation.map(f64::from), radius + 1e-6));
+                found = Some(Pose { translation, euler });
+                break;
+            }
+        }
+        poses.push(found);
+    }
+    poses
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,6 +288,36 @@ mod tests {
             assert!(scene.earth.is_some_and(|e| (0.0..0.3).contains(&e.albedo)));
         }
         assert!(seen_negative_rx);
+    }
+
+    #[test]
+    fn companions_are_reproducible_in_view_and_never_intersect() {
+        let camera = Camera::VIPE_1920.resampled(640, 512);
+        let radii = [0.62, 0.39];
+        let mut placed = 0;
+        for index in 0..300 {
+            let key = PairKey { seed: 5, split: Split::Train, index };
+            let scene = sample_scene(key, &camera, 0.76, true);
+            let poses = sample_companions(key, &camera, &scene.pose, 0.76, &radii);
+            assert_eq!(poses, sample_companions(key, &camera, &scene.pose, 0.76, &radii));
+            let mut spheres = vec![(scene.pose.translation.map(f64::from), 0.76)];
+            for (pose, &r) in poses.iter().zip(&radii) {
+                let Some(pose) = pose else { continue };
+                placed += 1;
+                let [x, y, z] = pose.translation.map(f64::from);
+                assert!((2.0..=4.0).contains(&z));
+                let u = f64::from(camera.fx) * x / z + f64::from(camera.cx);
+                let v = f64::from(camera.fy) * y / z + f64::from(camera.cy);
+                assert!((0.0..=640.0).contains(&u) && (0.0..=512.0).contains(&v), "{u} {v}");
+                for &(c, rc) in &spheres {
+                    let d = ((x - c[0]).powi(2) + (y - c[1]).powi(2) + (z - c[2]).powi(2)).sqrt();
+                    assert!(d >= r + rc + CLEARANCE_M - 1e-6, "pair {index}: spheres {d} m apart");
+                }
+                spheres.push(([x, y, z], r));
+            }
+        }
+        // Nearly every object finds a place.
+        assert!(placed >= 590, "only {placed} of 600 placed");
     }
 
     #[test]

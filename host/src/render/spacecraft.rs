@@ -27,14 +27,14 @@ use super::rng::mix64;
 
 /// A rectangle `origin + s·u + t·v`, `s, t ∈ [0, 1]`, facing `u × v`.
 #[derive(Debug, Clone, Copy)]
-struct Rect {
-    origin: [f64; 3],
-    u: [f64; 3],
-    v: [f64; 3],
+pub(super) struct Rect {
+    pub(super) origin: [f64; 3],
+    pub(super) u: [f64; 3],
+    pub(super) v: [f64; 3],
 }
 
 impl Rect {
-    fn at(&self, s: f64, t: f64) -> [f64; 3] {
+    pub(super) fn at(&self, s: f64, t: f64) -> [f64; 3] {
         add(self.origin, add(scale(self.u, s), scale(self.v, t)))
     }
 
@@ -70,7 +70,7 @@ fn crinkled_face(mesh: &mut Mesh, rect: Rect, n: usize, crinkle: f64, material: 
 
 /// The six faces of the axis-aligned box `lo..hi`, outward, each a single
 /// quad, all of `material` in `node`.
-fn solid_box(mesh: &mut Mesh, lo: [f64; 3], hi: [f64; 3], material: u32, node: u32) {
+pub(super) fn solid_box(mesh: &mut Mesh, lo: [f64; 3], hi: [f64; 3], material: u32, node: u32) {
     for rect in box_faces(lo, hi) {
         mesh.push_flat_quad(
             [rect.at(0.0, 0.0), rect.at(1.0, 0.0), rect.at(1.0, 1.0), rect.at(0.0, 1.0)],
@@ -81,7 +81,7 @@ fn solid_box(mesh: &mut Mesh, lo: [f64; 3], hi: [f64; 3], material: u32, node: u
 }
 
 /// The six outward faces of a box, in the order `−x +x −y +y −z +z`.
-fn box_faces(lo: [f64; 3], hi: [f64; 3]) -> [Rect; 6] {
+pub(super) fn box_faces(lo: [f64; 3], hi: [f64; 3]) -> [Rect; 6] {
     let [dx, dy, dz] = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
     [
         Rect { origin: lo, u: [0.0, 0.0, dz], v: [0.0, dy, 0.0] },
@@ -97,7 +97,7 @@ fn box_faces(lo: [f64; 3], hi: [f64; 3]) -> [Rect; 6] {
 /// `(radius, z)`, `segments` around; smooth-shaded. With `outward` the
 /// normal is the profile tangent `(dr, dz)` turned to `(dz, −dr)` (radially
 /// out along a wall drawn upwards); `outward = false` flips it.
-fn revolve(
+pub(super) fn revolve(
     mesh: &mut Mesh,
     centre: [f64; 3],
     profile: &[(f64, f64)],
