@@ -83,6 +83,8 @@ impl core::fmt::Display for PnpError {
     }
 }
 
+impl core::error::Error for PnpError {}
+
 /// The fewest correspondences a pose is computed from. Four points off a
 /// plane leave a four-dimensional null space, which the N ≤ 3 cases solved
 /// here do not cover; five leave at most two.

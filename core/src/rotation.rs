@@ -50,6 +50,8 @@ impl core::fmt::Display for RotationError {
     }
 }
 
+impl core::error::Error for RotationError {}
+
 fn to_matrix(m: &Mat3) -> Matrix3<f32> {
     let [[a, b, c], [d, e, f], [g, h, i]] = *m;
     Matrix3::new(a, b, c, d, e, f, g, h, i)
