@@ -417,22 +417,12 @@ fn refine_points<I: Iterator<Item = Point> + Clone>(
             // d(u, v)/dX, and dX/d(ω, τ) = [−[X]×, I].
             let du = Vector3::new(k.fx * iz, 0.0, -k.fx * x.x * iz2);
             let dv = Vector3::new(0.0, k.fy * iz, -k.fy * x.y * iz2);
-            let ju = Vector6::new(
-                x.y * du.z - x.z * du.y,
-                x.z * du.x - x.x * du.z,
-                x.x * du.y - x.y * du.x,
-                du.x,
-                du.y,
-                du.z,
-            );
-            let jv = Vector6::new(
-                x.y * dv.z - x.z * dv.y,
-                x.z * dv.x - x.x * dv.z,
-                x.x * dv.y - x.y * dv.x,
-                dv.x,
-                dv.y,
-                dv.z,
-            );
+            // Each row: (X × d, d) for the pixel's gradient d.
+            let row = |d: Vector3<f64>| {
+                let c = x.cross(&d);
+                Vector6::new(c.x, c.y, c.z, d.x, d.y, d.z)
+            };
+            let (ju, jv) = (row(du), row(dv));
             jtj += ju * ju.transpose() + jv * jv.transpose();
             jtr += ju * ru + jv * rv;
         }

@@ -246,6 +246,24 @@ mod tests {
         (index, codes)
     }
 
+    /// Parameters over two tables with identity requantisation and no
+    /// offsets (raw offsets only: `E = 1`).
+    fn plain<'a>(
+        factor: usize,
+        rows: &'a (Vec<u16>, Vec<i8>),
+        cols: &'a (Vec<u16>, Vec<i8>),
+    ) -> ImplicitQueryParams<'a> {
+        ImplicitQueryParams {
+            factor,
+            encoding: 1,
+            rows: AxisTable { index: &rows.0, codes: &rows.1 },
+            cols: AxisTable { index: &cols.0, codes: &cols.1 },
+            input_offset: 0,
+            requant: Requant::IDENTITY,
+            output_offset: 0,
+        }
+    }
+
     #[test]
     fn offsets_follow_the_centre_aligned_grid() {
         // 2 input columns at factor 2: p = −0.25, 0.25, 0.75, 1.25.
@@ -270,17 +288,8 @@ mod tests {
     fn the_query_gathers_the_four_neighbours_and_their_codes() {
         // Input 1×1×2×2 (one row, two columns, two channels); factor 2.
         let input = [10i8, 11, 20, 21];
-        let (ri, rc) = axis(1, 2, &[], 1.0 / 64.0, 0);
-        let (ci, cc) = axis(2, 2, &[], 1.0 / 64.0, 0);
-        let params = ImplicitQueryParams {
-            factor: 2,
-            encoding: 1,
-            rows: AxisTable { index: &ri, codes: &rc },
-            cols: AxisTable { index: &ci, codes: &cc },
-            input_offset: 0,
-            requant: Requant::IDENTITY,
-            output_offset: 0,
-        };
+        let (rows, cols) = (axis(1, 2, &[], 1.0 / 64.0, 0), axis(2, 2, &[], 1.0 / 64.0, 0));
+        let params = plain(2, &rows, &cols);
         let c = output_channels(2, 0);
         assert_eq!(c, 16);
         let mut out = vec![0i8; 2 * 4 * c];
@@ -307,16 +316,12 @@ mod tests {
     #[test]
     fn latents_are_requantised_to_the_output_scale() {
         let input = [100i8, -100];
-        let (ri, rc) = axis(1, 1, &[], 0.5, 0);
-        let (ci, cc) = axis(1, 1, &[], 0.5, 0);
+        let (rows, cols) = (axis(1, 1, &[], 0.5, 0), axis(1, 1, &[], 0.5, 0));
         let params = ImplicitQueryParams {
-            factor: 1,
-            encoding: 1,
-            rows: AxisTable { index: &ri, codes: &rc },
-            cols: AxisTable { index: &ci, codes: &cc },
             input_offset: 4,
             requant: quant::quantize_multiplier(0.25).unwrap(),
             output_offset: -3,
+            ..plain(1, &rows, &cols)
         };
         let c = output_channels(2, 0);
         let mut out = vec![0i8; c];
@@ -346,15 +351,8 @@ mod tests {
         let tensor = || Tensor::new(Shape::new(1, 1, 1, 2), &input).unwrap();
         let mut bad_index = index.clone();
         bad_index[1] = 1;
-        let base = ImplicitQueryParams {
-            factor: 2,
-            encoding: 1,
-            rows: AxisTable { index: &index, codes: &codes },
-            cols: AxisTable { index: &index, codes: &codes },
-            input_offset: 0,
-            requant: Requant::IDENTITY,
-            output_offset: 0,
-        };
+        let table = (index.clone(), codes.clone());
+        let base = plain(2, &table, &table);
         let c = output_channels(2, 0);
         let mut out = vec![0i8; 4 * c];
         let run = |p: &ImplicitQueryParams<'_>, out: &mut [i8], shape: Shape| {
