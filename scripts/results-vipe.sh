@@ -23,6 +23,8 @@
 #                 600 for the dark scene)
 #   RENDER_COUNT  pairs to render per set (default: the split's full size)
 #   LR            pose learning rate (default 5e-4, as shipped)
+#   VARIANTS      the variants to run, e.g. "full visible infrared"
+#                 (default: all eight; the others' cells stay empty)
 #   ORBPOSE       an orbpose binary to run (default: build the release one)
 #   POSITION_WEIGHT  weight of the position terms of the pose loss
 #                 (default 100, as shipped; the paper's loss is 1)
@@ -105,7 +107,9 @@ evaluate() {
 }
 
 all_sets=(test dark-scene overexposure dark gaussian poisson)
+variants=${VARIANTS:-full visible infrared no-eca no-msf m5 m7 m11}
 while read -r variant model input fusion sets; do
+    [[ " $variants " == *" $variant "* ]] || continue
     pose_net "$variant" "$model" "$input" "$fusion"
     # shellcheck disable=SC2086
     evaluate "$variant" "$model" "$input" "$fusion" $sets
@@ -123,7 +127,7 @@ EOF
 cat >"$reports/settings.json" <<EOF
 {"pose_epochs": $epochs, "pose_training_pairs": $pairs, "pose_lr": "$lr", "position_weight": $position_weight, "fusion_epochs": $fusion_epochs,
  "fusion_training_pairs": $fusion_pairs, "eval_pairs_per_set": $eval_pairs, "train_split_seed": 1,
- "test_split_seed": 2, "commit": "$(git rev-parse --short HEAD)"}
+ "test_split_seed": 2, "variants": "$variants", "commit": "$(git rev-parse --short HEAD)"}
 EOF
 mkdir -p docs
 "${orbpose[@]}" results "$reports" --out docs/results.md
