@@ -6,9 +6,14 @@
 #   WORK                 scratch folder (default /tmp/orbpose-train)
 #   FUSION_EPOCHS        fusion epochs (default 3)
 #   FUSION_PAIRS         training pairs the fusion stage uses (default 384)
-#   POSE_EPOCHS          pose epochs (default 8)
+#   POSE_EPOCHS          pose epochs on the 2,900-pair split (default 20)
 #   POSE_LR              pose learning rate (default 5e-4: the paper's 1e-4
 #                        needs far more epochs than a 2-core session has)
+#   FINE_EPOCHS          further pose epochs on the 14,900-pair split with
+#                        the position terms weighted POSITION_WEIGHT
+#                        (default 2: the shipped weights)
+#   POSITION_WEIGHT      weight of XY and Z in the pose loss of those epochs
+#                        (default 100)
 #
 # Every stage checkpoints after each epoch and is resumed when the script is
 # run again, so it can be stopped at any time. Seeds: training split seed 1,
@@ -19,24 +24,40 @@ cd "$(dirname "$0")/.."
 work=${WORK:-/tmp/orbpose-train}
 fusion_epochs=${FUSION_EPOCHS:-3}
 fusion_pairs=${FUSION_PAIRS:-384}
-pose_epochs=${POSE_EPOCHS:-8}
+pose_epochs=${POSE_EPOCHS:-20}
 pose_lr=${POSE_LR:-5e-4}
-orbpose=(cargo run --locked -q -p orbpose-host --bin orbpose --)
+fine_epochs=${FINE_EPOCHS:-2}
+position_weight=${POSITION_WEIGHT:-100}
+orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
 mkdir -p "$work" weights/blobs
 
 [ -f "$work/train/manifest.json" ] || "${orbpose[@]}" render --out "$work/train" --split train --seed 1 --downscale 4
+# The larger split: the same seed, so its first 2,900 pairs are the split
+# above.
+[ -f "$work/train15k/manifest.json" ] || "${orbpose[@]}" render --out "$work/train15k" --split train --seed 1 \
+    --count 14900 --downscale 4
 [ -f "$work/test/manifest.json" ] || "${orbpose[@]}" render --out "$work/test" --split test --seed 2 --downscale 4
 
 "${orbpose[@]}" train --stage fusion --data "$work/train" --limit "$fusion_pairs" --epochs "$fusion_epochs" \
     --out "$work/fusion.safetensors" --resume
 "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train" --epochs "$pose_epochs" \
     --lr "$pose_lr" --out "$work/pose.safetensors" --resume
+# Then on five times the pairs (the 2,900-pair run overfits the orientation:
+# float E_ori 3.1° on training pairs against 13° held out) with the position
+# terms weighted up (they were under 1 % of the loss).
+"${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
+    --epochs $((pose_epochs + fine_epochs)) --lr "$pose_lr" --position-weight "$position_weight" \
+    --out "$work/pose.safetensors" --resume
 
 # The float checkpoints ship beside the blobs (the float column of the
 # evaluation, and what the blobs were quantised from).
 mkdir -p weights/checkpoints
-cp "$work/fusion.safetensors" weights/checkpoints/vipe-fusion.safetensors
-cp "$work/pose.safetensors" weights/checkpoints/vipe-pose.safetensors
+# Their JSON sidecars hold each stage's options, per-epoch losses and last
+# command.
+for net in fusion pose; do
+    cp "$work/$net.safetensors" "weights/checkpoints/vipe-$net.safetensors"
+    cp "$work/$net.json" "weights/checkpoints/vipe-$net.json"
+done
 ckpt=weights/checkpoints
 "${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$ckpt/vipe-fusion.safetensors" --calibration "$work/train" \
     --out weights/blobs/vipe-fusion.blob
