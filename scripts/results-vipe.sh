@@ -64,12 +64,15 @@ for condition in normal dark-scene overexposure dark gaussian poisson; do
         --split test --seed 2 --condition "$condition" --downscale 4 --quiet "${count_args[@]}"
 done
 
+# Blobs are NAME.int8.blob: their manifests (NAME.int8.json) must not
+# overwrite the checkpoints' training sidecars (NAME.json), which --resume
+# reads.
 # Fusion networks: the shipped one (trained FUSION_EPOCHS=3 on 384 pairs),
 # and one without ECA trained on the same budget.
 [ -f "$work/nets/fusion.safetensors" ] || cp weights/checkpoints/vipe-fusion.safetensors "$work/nets/fusion.safetensors"
 quantize_fusion() { # name model
-    [ -f "$work/nets/$1.blob" ] || "${orbpose[@]}" quantize --model "$2" --checkpoint "$work/nets/$1.safetensors" \
-        --calibration "$train_work/train" --out "$work/nets/$1.blob"
+    [ -f "$work/nets/$1.int8.blob" ] || "${orbpose[@]}" quantize --model "$2" \
+        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train" --out "$work/nets/$1.int8.blob"
 }
 "${orbpose[@]}" train --stage fusion --model vipe-fusion-no-eca --data "$train_work/train" --limit "$fusion_pairs" \
     --epochs "$fusion_epochs" --out "$work/nets/fusion-no-eca.safetensors" --resume
@@ -84,8 +87,8 @@ pose_net() {
     [ "$3" = fused ] && fusion_args=(--fusion "$work/nets/$4.safetensors" --fusion-model "$(fusion_model "$4")")
     "${orbpose[@]}" train --stage pose --model "$2" --input "$3" "${fusion_args[@]}" --data "$train_work/train" \
         --limit "$pairs" --epochs "$epochs" --lr "$lr" --position-weight "$position_weight" --out "$work/nets/$1.safetensors" --resume
-    [ -f "$work/nets/$1.blob" ] || "${orbpose[@]}" quantize --model "$2" --input "$3" "${fusion_args[@]}" \
-        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train" --out "$work/nets/$1.blob"
+    [ -f "$work/nets/$1.int8.blob" ] || "${orbpose[@]}" quantize --model "$2" --input "$3" "${fusion_args[@]}" \
+        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train" --out "$work/nets/$1.int8.blob"
 }
 # Evaluations: VARIANT MODEL INPUT FUSION-NET SET...
 evaluate() {
@@ -95,9 +98,9 @@ evaluate() {
         for precision in float int8; do
             local out="$reports/$variant.$set_name.$precision.json"
             [ -f "$out" ] && continue
-            local nets=(--pose-blob "$work/nets/$variant.blob" --pose-checkpoint "$work/nets/$variant.safetensors"
+            local nets=(--pose-blob "$work/nets/$variant.int8.blob" --pose-checkpoint "$work/nets/$variant.safetensors"
                 --pose-model "$model")
-            [ "$input" = fused ] && nets+=(--fusion-blob "$work/nets/$fusion.blob"
+            [ "$input" = fused ] && nets+=(--fusion-blob "$work/nets/$fusion.int8.blob"
                 --fusion-checkpoint "$work/nets/$fusion.safetensors" --fusion-model "$(fusion_model "$fusion")")
             "${orbpose[@]}" eval --data "$work/sets/$set_name" --limit "$eval_pairs" --precision "$precision" \
                 --input "$input" "${nets[@]}" --json >"$out.tmp"
