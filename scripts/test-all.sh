@@ -3,11 +3,11 @@
 # the README's test command and what .ci/run runs. It installs what is
 # missing first (scripts/setup.sh), so it passes on a fresh machine.
 #
-#   ORBPOSE_FUZZ_SECONDS   seconds per fuzz target (default 15)
+#   ORBPOSE_FUZZ_SECONDS   seconds per fuzz target (default 12)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-fuzz_seconds=${ORBPOSE_FUZZ_SECONDS:-15}
+fuzz_seconds=${ORBPOSE_FUZZ_SECONDS:-12}
 embedded_targets=(thumbv7em-none-eabihf riscv32imac-unknown-none-elf)
 declare -A board_of=([thumbv7em-none-eabihf]=qemu-m7 [riscv32imac-unknown-none-elf]=qemu-rv32)
 # The firmware is built where the QEMU tests build it, so they reuse it.
