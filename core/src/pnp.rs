@@ -359,6 +359,7 @@ fn epnp_points<I: Iterator<Item = Point> + Clone>(k: &Intrinsics, points: I) -> 
     order.sort_unstable_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
     let null: [Vec12; 3] = [0, 1, 2].map(|i| eig.eigenvectors.column(order[i]).into_owned());
     let max_n = if cp.planar { 2 } else { 3 };
+    let total = points.clone().count();
     let mut best: Option<(f64, Transform)> = None;
     for n in 1..=max_n {
         let mut beta = initial_betas(&cp, &null, n);
@@ -374,7 +375,7 @@ fn epnp_points<I: Iterator<Item = Point> + Clone>(k: &Intrinsics, points: I) -> 
         if !cost.is_finite() || seen == 0 {
             continue;
         }
-        let cost = cost + 1e12 * (points.clone().count() - seen) as f64;
+        let cost = cost + 1e12 * (total - seen) as f64;
         if best.as_ref().is_none_or(|(c, _)| cost < *c) {
             best = Some((cost, t));
         }
@@ -530,6 +531,11 @@ fn sample_indices(rng: &mut rand_pcg::Pcg32, n: usize, sample: usize, out: &mut 
     }
 }
 
+/// The correspondences `mask` marks, as solver points.
+fn marked<'a>(points: &'a [Correspondence], mask: &'a [bool]) -> impl Iterator<Item = Point> + Clone + 'a {
+    points.iter().zip(mask).filter(|(_, m)| **m).map(|(c, _)| point(c))
+}
+
 /// Marks the inliers of `pose` in `mask` and counts them.
 fn mark(k: &Intrinsics, points: &[Correspondence], pose: &Transform, threshold2: f64, mask: &mut [bool]) -> usize {
     let mut count = 0;
@@ -603,13 +609,13 @@ pub fn ransac(
         return Err(PnpError::NoConsensus);
     };
     mark(&k, points, &hypothesis, threshold2, inliers);
-    let consensus = || points.iter().zip(inliers.iter()).filter(|(_, m)| **m).map(|(c, _)| point(c));
+    let consensus = || marked(points, inliers);
     let start = epnp_points(&k, consensus()).unwrap_or(hypothesis);
     // Start from whichever fits the consensus set better.
     let start = if start.cost(&k, consensus()).0 <= hypothesis.cost(&k, consensus()).0 { start } else { hypothesis };
     let refined = refine_points(&k, consensus(), start, config.refine_iterations);
     let count = mark(&k, points, &refined, threshold2, inliers);
-    let consensus = || points.iter().zip(inliers.iter()).filter(|(_, m)| **m).map(|(c, _)| point(c));
+    let consensus = || marked(points, inliers);
     let (cost, seen) = refined.cost(&k, consensus());
     Ok(PnpSolution {
         pose: refined.to_pose(),
