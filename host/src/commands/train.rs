@@ -15,9 +15,11 @@ pub struct TrainArgs {
     /// `--input` is visible or infrared).
     #[arg(long)]
     pub stage: String,
-    /// Rendered training folder (labels.csv, visible/, infrared/).
-    #[arg(long)]
-    pub data: PathBuf,
+    /// Rendered training folder (labels.csv, visible/, infrared/); repeat
+    /// to train on several folders as one set, in the order given (e.g.
+    /// normal and dark-scene renders).
+    #[arg(long, required = true)]
+    pub data: Vec<PathBuf>,
     /// Description to train (default: vipe-fusion / vipe-pose).
     #[arg(long)]
     pub model: Option<String>,
@@ -39,7 +41,7 @@ pub struct TrainArgs {
     /// Seed of the initial weights and the shuffling.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Use only the first N pairs.
+    /// Use only the first N pairs (of all folders together).
     #[arg(long)]
     pub limit: Option<usize>,
     /// Continue from `--out` if it exists.
@@ -60,7 +62,7 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     };
     let name = a.model.as_deref().unwrap_or(if fusion_stage { "vipe-fusion" } else { "vipe-pose" });
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
-    let data = Dataset::load(&a.data, GRID_WIDTH, GRID_HEIGHT, a.limit)?;
+    let data = Dataset::load_all(&a.data, GRID_WIDTH, GRID_HEIGHT, a.limit)?;
     if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
     }
@@ -76,7 +78,8 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
         progress: true,
         position_weight: a.position_weight,
     };
-    eprintln!("{name}: {} pairs from {}", data.samples.len(), a.data.display());
+    let folders: Vec<String> = a.data.iter().map(|d| d.display().to_string()).collect();
+    eprintln!("{name}: {} pairs from {}", data.samples.len(), folders.join(" + "));
     let report = if fusion_stage {
         train::train_fusion(arch, &data, &opts)?.1
     } else {

@@ -2,7 +2,7 @@
 //! memory at the network grid: the visible RGB888 image, the IR image
 //! normalised to 8 bits by the core's per-frame AGC, and the pose label.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use orbpose_core::ir;
 use orbpose_core::pose::{Euler, Pose};
@@ -68,6 +68,20 @@ impl Dataset {
             std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))
         };
         Self::from_labels(&labels, read, width, height, limit).map_err(|e| format!("{}: {e}", dir.display()))
+    }
+
+    /// The pairs of every folder of `dirs` in turn, as one set (all at one
+    /// grid size); at most `limit` pairs in all.
+    pub fn load_all(dirs: &[PathBuf], width: usize, height: usize, limit: Option<usize>) -> Result<Self, String> {
+        let mut all = Self { width, height, samples: Vec::new() };
+        for dir in dirs {
+            let left = limit.map(|l| l.saturating_sub(all.samples.len()));
+            if left == Some(0) {
+                break;
+            }
+            all.samples.extend(Self::load(dir, width, height, left)?.samples);
+        }
+        Ok(all)
     }
 
     /// The pairs that `labels` (a `labels.csv`) lists, their files read by
