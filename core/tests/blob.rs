@@ -11,6 +11,16 @@ use orbpose_core::model::blob::{self, DType, EntrySpec, ModelError, Role};
 use orbpose_core::model::testnet::TEST_NET as TINY;
 use orbpose_core::model::{Arch, Fused, Op, Plan, ValidatedModel};
 
+/// Gives the outputs of pools and resizes their input's quantisation, as
+/// the validator requires.
+fn keep_quant<T: Copy>(v: &mut [T]) {
+    for l in TINY.layers() {
+        if matches!(l.op, Op::MaxPool { .. } | Op::ResizeBilinear { .. }) {
+            v[usize::from(l.output)] = v[usize::from(l.inputs()[0])];
+        }
+    }
+}
+
 /// Fills every entry with valid, seeded values.
 fn fill(seed: u64) -> impl FnMut(&EntrySpec, &mut [u8]) -> Result<(), ModelError> {
     let mut d = Data::new(seed);
@@ -25,14 +35,19 @@ fn fill(seed: u64) -> impl FnMut(&EntrySpec, &mut [u8]) -> Result<(), ModelError
         let n = spec.count as usize;
         let ints: Vec<i32> = match (spec.role, spec.dtype) {
             (Role::Scales, DType::F32) => {
-                let v: Vec<u8> = (0..n).flat_map(|_| (0.02f32 + d.range(0, 10) as f32 * 0.01).to_le_bytes()).collect();
-                bytes.copy_from_slice(&v);
+                let mut scales: Vec<f32> = (0..n).map(|_| 0.02f32 + d.range(0, 10) as f32 * 0.01).collect();
+                keep_quant(&mut scales);
+                bytes.copy_from_slice(&scales.iter().flat_map(|s| s.to_le_bytes()).collect::<Vec<u8>>());
                 return Ok(());
             }
-            (Role::ZeroPoints, _) => (0..n).map(|_| d.range(-10, 10) as i32).collect(),
+            (Role::ZeroPoints, _) => {
+                let mut zero_points: Vec<i32> = (0..n).map(|_| d.range(-10, 10) as i32).collect();
+                keep_quant(&mut zero_points);
+                zero_points
+            }
             (Role::Weights, _) | (Role::Table, _) => {
                 let v: Vec<u8> = if spec.role == Role::Table {
-                    lut.table().iter().map(|&x| x as u8).collect()
+                    lut.table().iter().cycle().take(n).map(|&x| x as u8).collect()
                 } else {
                     (0..n).map(|_| d.range(-127, 127) as i8 as u8).collect()
                 };
@@ -47,6 +62,23 @@ fn fill(seed: u64) -> impl FnMut(&EntrySpec, &mut [u8]) -> Result<(), ModelError
                 Op::Eca { .. } => vec![3, 1 << 30, -8, 0, 1 << 30, -7, -128, 0],
                 // input1 (m, s), input2 (m, s), left shift, output (m, s)
                 Op::Add { .. } => vec![1 << 30, 0, 1 << 30, 0, 20, 1 << 30, -20, 0],
+                // squeeze, excite and spatial (bias, m, s) per channel, then
+                // the zero points, products and sum (blob::SCSE_SCALARS)
+                Op::Scse { reduction } => {
+                    let c = TINY.shape(TINY.layer(usize::from(spec.layer)).output).c;
+                    let mut v = Vec::new();
+                    for channels in [c / usize::from(reduction), c, 1] {
+                        v.extend(std::iter::repeat_n(d.range(-50, 50) as i32, channels));
+                        v.extend(std::iter::repeat_n(1 << 30, channels));
+                        v.extend(std::iter::repeat_n(-8, channels));
+                    }
+                    v.extend([0, 0, -128, 1 << 30, -7, 0, 0, -128, 1 << 30, -7, 0]);
+                    v.extend([1 << 30, 0, 1 << 30, 0, 20, 1 << 30, -20, 0, 0]);
+                    v
+                }
+                // latent requantisation (m, s), then neighbour indices (0:
+                // always inside the input)
+                Op::ImplicitQuery { .. } => [1 << 30, 0].into_iter().chain(std::iter::repeat_n(0, n - 2)).collect(),
                 // identity (m, s) per concatenated input
                 _ => (0..n).map(|i| if i % 2 == 0 { 1 << 30 } else { 1 }).collect(),
             },
@@ -189,4 +221,44 @@ fn in_flight_integrity_check_sees_every_bit_flip() {
     }
     assert_eq!(orbpose_core::model::verify_blob(&flipped), Ok(intact));
     assert!(orbpose_core::model::verify_blob(&bytes[..bytes.len() - 1]).is_err());
+}
+
+#[test]
+fn pool_or_resize_with_its_own_quantisation_is_refused() {
+    // Max pool and bilinear resize keep their input's quantisation; a blob
+    // that gives their output another one (CRCs right) is refused, for
+    // either operator and for the scale or the zero point.
+    for op_is_pool in [true, false] {
+        let layer = TINY
+            .layers()
+            .iter()
+            .find(|l| {
+                matches!(l.op, Op::MaxPool { .. }) == op_is_pool
+                    && matches!(l.op, Op::MaxPool { .. } | Op::ResizeBilinear { .. })
+            })
+            .expect("test-net has the operator");
+        let t = usize::from(layer.output);
+        for role in [Role::Scales, Role::ZeroPoints] {
+            let mut inner = fill(7);
+            let mut bad = vec![0u8; blob::blob_len(&TINY)];
+            blob::write_blob(
+                &TINY,
+                |spec, bytes| {
+                    inner(spec, bytes)?;
+                    if spec.role == role {
+                        let v = &mut bytes[4 * t..4 * t + 4];
+                        let changed = match role {
+                            Role::Scales => (f32::from_le_bytes(v.try_into().unwrap()) * 1.5).to_le_bytes(),
+                            _ => (i32::from_le_bytes(v.try_into().unwrap()) + 1).to_le_bytes(),
+                        };
+                        v.copy_from_slice(&changed);
+                    }
+                    Ok(())
+                },
+                &mut bad,
+            )
+            .unwrap();
+            assert_eq!(validate(&TINY, &bad), Err(ModelError::Parameter), "{:?} with another {role:?}", layer.op);
+        }
+    }
 }

@@ -46,7 +46,24 @@ pub enum FloatLayer {
         /// `[1]`.
         bias: Tensor,
     },
-    /// No parameters (add, concat, sigmoid).
+    /// scSE: the squeeze `[r, c]` and excite `[c, r]` fully connected
+    /// layers and the spatial 1×1 convolution `[1, c]`, with biases.
+    Scse {
+        /// `[r, c]`.
+        squeeze: Tensor,
+        /// `[r]`.
+        squeeze_bias: Tensor,
+        /// `[c, r]`.
+        excite: Tensor,
+        /// `[c]`.
+        excite_bias: Tensor,
+        /// `[1, c]`.
+        spatial: Tensor,
+        /// `[1]`.
+        spatial_bias: Tensor,
+    },
+    /// No parameters (add, concat, sigmoid, max pool, resize, implicit
+    /// query).
     None,
 }
 
@@ -58,13 +75,74 @@ pub struct FloatNet {
 }
 
 /// Every tensor of one forward pass (NCHW, by tensor id), plus the
-/// pre-sigmoid channel logits of each ECA layer (by layer index).
+/// intermediate values inside a layer that the int8 kernel quantises on
+/// their own (by layer index).
 #[derive(Debug, Clone)]
 pub struct Activations {
     /// Tensor `t` of the description is `tensors[t]`.
     pub tensors: Vec<Tensor>,
-    /// `eca_logits[i]` is `Some([n, 1, c])` for an ECA layer `i`.
-    pub eca_logits: Vec<Option<Tensor>>,
+    /// `internals[i]` for layer `i`: ECA, `[channel logits]`; scSE,
+    /// `[squeezed, channel logits, channel product, spatial logits,
+    /// spatial product]`; empty for the other operators.
+    pub internals: Vec<Vec<Tensor>>,
+}
+
+/// Index of the scSE internals in [`Activations::internals`].
+pub mod scse {
+    /// After the squeeze FC and its ReLU, `[n, r]`.
+    pub const SQUEEZED: usize = 0;
+    /// The excite FC's output, before the sigmoid, `[n, c]`.
+    pub const CHANNEL_LOGITS: usize = 1;
+    /// Input × channel gate.
+    pub const CHANNEL_PRODUCT: usize = 2;
+    /// The spatial 1×1 convolution's output, before the sigmoid.
+    pub const SPATIAL_LOGITS: usize = 3;
+    /// Input × spatial gate.
+    pub const SPATIAL_PRODUCT: usize = 4;
+}
+
+/// Bilinear interpolation matrix `[len·factor, len]` of one axis, half-pixel
+/// centres, edges clamped (TFLite `RESIZE_BILINEAR`, `half_pixel_centers`).
+fn bilinear_matrix(len: usize, factor: usize, device: &Device) -> Result<Tensor> {
+    let out = len * factor;
+    let mut m = vec![0f32; out * len];
+    for i in 0..out {
+        let p = ((i as f64 + 0.5) / factor as f64 - 0.5).max(0.0);
+        let lo = p.floor();
+        let frac = (p - lo) as f32;
+        let (a, b) = ((lo as usize).min(len - 1), (lo as usize + 1).min(len - 1));
+        m[i * len + a] += 1.0 - frac;
+        m[i * len + b] += frac;
+    }
+    Tensor::from_vec(m, (out, len), device)
+}
+
+/// One axis of an implicit query: for each of the two neighbours, the input
+/// indices `[len·factor]` and the offset codes `[E, len·factor]`
+/// (`δ, sin ω_kδ, cos ω_kδ`), from the core's geometry.
+fn query_axis(len: usize, factor: usize, frequencies: u8, device: &Device) -> Result<[(Tensor, Tensor); 2]> {
+    use orbpose_core::kernels::reference::implicit::{encoding_len, neighbours};
+    let out = len * factor;
+    let e = encoding_len(usize::from(frequencies));
+    let mut index = [vec![0u32; out], vec![0u32; out]];
+    let mut codes = [vec![0f32; e * out], vec![0f32; e * out]];
+    for i in 0..out {
+        for (a, (n, delta)) in neighbours(i, factor, len).into_iter().enumerate() {
+            index[a][i] = n as u32;
+            codes[a][i] = delta as f32;
+            for k in 0..frequencies {
+                let arg = f64::from(orbpose_core::model::implicit_frequency(k)) * delta;
+                codes[a][(1 + 2 * usize::from(k)) * out + i] = arg.sin() as f32;
+                codes[a][(2 + 2 * usize::from(k)) * out + i] = arg.cos() as f32;
+            }
+        }
+    }
+    let [i0, i1] = index;
+    let [c0, c1] = codes;
+    Ok([
+        (Tensor::from_vec(i0, out, device)?, Tensor::from_vec(c0, (e, out), device)?),
+        (Tensor::from_vec(i1, out, device)?, Tensor::from_vec(c1, (e, out), device)?),
+    ])
 }
 
 /// Standard normal samples from a seeded PCG (Box–Muller).
@@ -145,7 +223,23 @@ impl FloatNet {
                     let bias = var(format!("l{i}.bias"), &[1], 0.1)?;
                     FloatLayer::Eca { weight, bias }
                 }
-                Op::Add { .. } | Op::Concat | Op::Sigmoid => FloatLayer::None,
+                Op::Scse { reduction } => {
+                    let (c, r) = (y.c, y.c / usize::from(reduction).max(1));
+                    FloatLayer::Scse {
+                        squeeze: var(format!("l{i}.squeeze.weight"), &[r, c], (2.0 / c as f32).sqrt())?,
+                        squeeze_bias: zeros(format!("l{i}.squeeze.bias"), r)?,
+                        excite: var(format!("l{i}.excite.weight"), &[c, r], (1.0 / r as f32).sqrt())?,
+                        excite_bias: zeros(format!("l{i}.excite.bias"), c)?,
+                        spatial: var(format!("l{i}.spatial.weight"), &[1, c], (1.0 / c as f32).sqrt())?,
+                        spatial_bias: zeros(format!("l{i}.spatial.bias"), 1)?,
+                    }
+                }
+                Op::Add { .. }
+                | Op::Concat
+                | Op::Sigmoid
+                | Op::MaxPool { .. }
+                | Op::ImplicitQuery { .. }
+                | Op::ResizeBilinear { .. } => FloatLayer::None,
             };
             layers.push(layer);
         }
@@ -185,7 +279,7 @@ impl FloatNet {
     pub fn forward(&self, input: &Tensor, train: bool) -> Result<Activations> {
         let mut tensors: Vec<Option<Tensor>> = vec![None; self.arch.tensor_count()];
         tensors[0] = Some(input.clone());
-        let mut eca_logits = vec![None; self.layers.len()];
+        let mut internals = vec![Vec::new(); self.layers.len()];
         for (i, (l, params)) in self.arch.layers().iter().zip(&self.layers).enumerate() {
             let get = |t: u8| {
                 tensors[usize::from(t)]
@@ -223,7 +317,7 @@ impl FloatNet {
                     let pooled = x.mean_keepdim(3)?.mean_keepdim(2)?.reshape((n, 1, c))?;
                     let logits = pooled.conv1d(weight, (usize::from(kernel) - 1) / 2, 1, 1, 1)?.broadcast_add(bias)?;
                     let gate = candle_nn::ops::sigmoid(&logits)?.reshape((n, c, 1, 1))?;
-                    eca_logits[i] = Some(logits);
+                    internals[i] = vec![logits];
                     x.broadcast_mul(&gate)?
                 }
                 (Op::Add { fused }, FloatLayer::None) => relu_if((&x + &get(l.inputs()[1])?)?, fused)?,
@@ -232,6 +326,54 @@ impl FloatNet {
                     Tensor::cat(&parts, 1)?
                 }
                 (Op::Sigmoid, FloatLayer::None) => candle_nn::ops::sigmoid(&x)?,
+                (Op::MaxPool { window, stride }, FloatLayer::None) => {
+                    let (k, s) = (usize::from(window), usize::from(stride));
+                    x.max_pool2d_with_stride((k, k), (s, s))?
+                }
+                (Op::ResizeBilinear { factor }, FloatLayer::None) => {
+                    let (_, _, h, w) = x.dims4()?;
+                    let f = usize::from(factor);
+                    let (mh, mw) = (bilinear_matrix(h, f, x.device())?, bilinear_matrix(w, f, x.device())?);
+                    mh.broadcast_matmul(&x.broadcast_matmul(&mw.t()?)?)?
+                }
+                (Op::ImplicitQuery { factor, frequencies }, FloatLayer::None) => {
+                    let (n, _, h, w) = x.dims4()?;
+                    let f = usize::from(factor);
+                    let rows = query_axis(h, f, frequencies, x.device())?;
+                    let cols = query_axis(w, f, frequencies, x.device())?;
+                    let (oh, ow) = (h * f, w * f);
+                    let mut parts = Vec::with_capacity(12);
+                    for (row_index, row_codes) in &rows {
+                        for (col_index, col_codes) in &cols {
+                            let e = row_codes.dim(0)?;
+                            parts.push(x.index_select(row_index, 2)?.index_select(col_index, 3)?);
+                            parts.push(row_codes.reshape((1, e, oh, 1))?.broadcast_as((n, e, oh, ow))?);
+                            parts.push(col_codes.reshape((1, e, 1, ow))?.broadcast_as((n, e, oh, ow))?);
+                        }
+                    }
+                    Tensor::cat(&parts, 1)?
+                }
+                (
+                    Op::Scse { .. },
+                    FloatLayer::Scse { squeeze, squeeze_bias, excite, excite_bias, spatial, spatial_bias },
+                ) => {
+                    let (n, c, _, _) = x.dims4()?;
+                    let pooled = x.mean_keepdim(3)?.mean_keepdim(2)?.reshape((n, c))?;
+                    let squeezed = pooled.matmul(&squeeze.t()?)?.broadcast_add(squeeze_bias)?.relu()?;
+                    let channel_logits = squeezed.matmul(&excite.t()?)?.broadcast_add(excite_bias)?;
+                    let channel_gate = candle_nn::ops::sigmoid(&channel_logits)?.reshape((n, c, 1, 1))?;
+                    let channel = x.broadcast_mul(&channel_gate)?;
+                    let spatial_logits = spatial
+                        .reshape((1, c, 1, 1))?
+                        .broadcast_mul(&x)?
+                        .sum_keepdim(1)?
+                        .broadcast_add(&spatial_bias.reshape((1, 1, 1, 1))?)?;
+                    let spatial_gate = candle_nn::ops::sigmoid(&spatial_logits)?;
+                    let spatial_product = x.broadcast_mul(&spatial_gate)?;
+                    let y = (&channel + &spatial_product)?;
+                    internals[i] = vec![squeezed, channel_logits, channel, spatial_logits, spatial_product];
+                    y
+                }
                 _ => candle_core::bail!("layer {i}: parameters do not match the operator"),
             };
             tensors[usize::from(l.output)] = Some(out);
@@ -240,7 +382,7 @@ impl FloatNet {
             .into_iter()
             .map(|t| t.ok_or_else(|| candle_core::Error::Msg("tensor not computed".into())))
             .collect::<Result<Vec<_>>>()?;
-        Ok(Activations { tensors, eca_logits })
+        Ok(Activations { tensors, internals })
     }
 }
 

@@ -39,6 +39,10 @@ fn op_name(op: &Op) -> String {
         Op::Add { .. } => "add".into(),
         Op::Concat => "concat".into(),
         Op::Sigmoid => "sigmoid".into(),
+        Op::MaxPool { window, stride } => format!("max_pool {window}x{window} s{stride}"),
+        Op::Scse { reduction } => format!("scse r{reduction}"),
+        Op::ImplicitQuery { factor, frequencies } => format!("implicit_query x{factor} K{frequencies}"),
+        Op::ResizeBilinear { factor } => format!("resize_bilinear x{factor}"),
     }
 }
 

@@ -12,8 +12,9 @@
 use candle_core::Tensor;
 use orbpose_core::kernels::reference::Lut;
 use orbpose_core::kernels::reference::activation::LutQuant;
+use orbpose_core::kernels::reference::implicit::{encoding_len, query_axis};
 use orbpose_core::model::blob::{self, EntrySpec, ModelError};
-use orbpose_core::model::{Arch, Op, TensorQuant};
+use orbpose_core::model::{Arch, Op, TensorQuant, implicit_frequency};
 use orbpose_core::quant::{Requant, quantize_multiplier};
 
 use crate::float::{Activations, FloatLayer, FloatNet};
@@ -40,13 +41,15 @@ pub const SIGMOID_OUTPUT: TensorQuant = TensorQuant { scale: 1.0 / 256.0, zero_p
 /// Left shift of the add operator (TFLite's).
 pub const ADD_LEFT_SHIFT: i32 = 20;
 
-/// Calibrated ranges: per tensor, and per ECA layer for its logits.
+/// Calibrated ranges: per tensor, and per layer for the values inside it
+/// that the int8 kernel quantises on their own
+/// ([`Activations::internals`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Calibration {
     /// `(lo, hi)` per tensor id.
     pub tensors: Vec<(f32, f32)>,
-    /// `(lo, hi)` of each ECA layer's channel logits, by layer index.
-    pub eca_logits: Vec<Option<(f32, f32)>>,
+    /// `(lo, hi)` of each internal value, by layer index.
+    pub internals: Vec<Vec<(f32, f32)>>,
 }
 
 /// Errors of quantisation.
@@ -111,21 +114,22 @@ impl Calibration {
     pub fn measure(net: &FloatNet, inputs: &[Tensor], method: RangeMethod) -> Result<Self> {
         let arch = net.arch();
         let mut samples: Vec<Vec<f32>> = vec![Vec::new(); arch.tensor_count()];
-        let mut eca: Vec<Option<Vec<f32>>> = vec![None; arch.layer_count()];
+        let mut internals: Vec<Vec<Vec<f32>>> = vec![Vec::new(); arch.layer_count()];
         for input in inputs {
             let acts: Activations = net.forward(input, false)?;
             for (s, t) in samples.iter_mut().zip(&acts.tensors) {
                 s.extend(t.flatten_all()?.to_vec1::<f32>()?);
             }
-            for (slot, logits) in eca.iter_mut().zip(&acts.eca_logits) {
-                if let Some(l) = logits {
-                    slot.get_or_insert_with(Vec::new).extend(l.flatten_all()?.to_vec1::<f32>()?);
+            for (slots, values) in internals.iter_mut().zip(&acts.internals) {
+                slots.resize_with(values.len(), Vec::new);
+                for (slot, v) in slots.iter_mut().zip(values) {
+                    slot.extend(v.flatten_all()?.to_vec1::<f32>()?);
                 }
             }
         }
         Ok(Self {
             tensors: samples.iter_mut().map(|s| range_of(s, method)).collect(),
-            eca_logits: eca.iter_mut().map(|s| s.as_mut().map(|s| range_of(s, method))).collect(),
+            internals: internals.iter_mut().map(|l| l.iter_mut().map(|s| range_of(s, method)).collect()).collect(),
         })
     }
 }
@@ -140,7 +144,8 @@ pub fn asymmetric(lo: f32, hi: f32) -> TensorQuant {
 }
 
 /// The quantisation of every tensor: the input's as given, sigmoid outputs
-/// TFLite's, the rest from the calibrated ranges.
+/// TFLite's, pools' and resizes' their input's, the rest from the
+/// calibrated ranges.
 #[must_use]
 pub fn tensor_quant(arch: &Arch, calib: &Calibration, input: TensorQuant) -> Vec<TensorQuant> {
     let mut q: Vec<TensorQuant> = calib.tensors.iter().map(|&(lo, hi)| asymmetric(lo, hi)).collect();
@@ -148,8 +153,10 @@ pub fn tensor_quant(arch: &Arch, calib: &Calibration, input: TensorQuant) -> Vec
         *first = input;
     }
     for l in arch.layers() {
-        if l.op == Op::Sigmoid {
-            q[usize::from(l.output)] = SIGMOID_OUTPUT;
+        match l.op {
+            Op::Sigmoid => q[usize::from(l.output)] = SIGMOID_OUTPUT,
+            Op::MaxPool { .. } | Op::ResizeBilinear { .. } => q[usize::from(l.output)] = q[usize::from(l.inputs()[0])],
+            _ => {}
         }
     }
     q
@@ -254,13 +261,7 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
                 let b = bias.to_vec1::<f32>()?.first().copied().unwrap_or(0.0);
                 let max = w.iter().fold(0f32, |m, v| m.max(v.abs()));
                 let ws = if max > 0.0 { max / 127.0 } else { 1.0 };
-                let (lo, hi) = calib
-                    .eca_logits
-                    .get(i)
-                    .copied()
-                    .flatten()
-                    .ok_or_else(|| QuantizeError::Invalid(format!("no logits range for ECA layer {i}")))?;
-                let conv_q = asymmetric(lo, hi);
+                let conv_q = internal(calib, i, 0)?;
                 let acc_scale = f64::from(in_q.scale) * f64::from(ws);
                 let conv = multiplier(acc_scale / f64::from(conv_q.scale))?;
                 let scale =
@@ -316,6 +317,36 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
                 }
                 push_i32(&mut entries, &p);
             }
+            (Op::MaxPool { .. } | Op::ResizeBilinear { .. }, _) => {}
+            (
+                Op::Scse { .. },
+                FloatLayer::Scse { squeeze, squeeze_bias, excite, excite_bias, spatial, spatial_bias },
+            ) => {
+                entries.extend(scse_entries(
+                    [squeeze, squeeze_bias, excite, excite_bias, spatial, spatial_bias],
+                    |k| internal(calib, i, k),
+                    in_q,
+                    out_q,
+                )?);
+            }
+            (Op::ImplicitQuery { factor, frequencies }, _) => {
+                let (x, y) = (arch.shape(l.inputs()[0]), arch.shape(l.output));
+                let f = usize::from(factor);
+                let freqs: Vec<f32> = (0..frequencies).map(implicit_frequency).collect();
+                let e = encoding_len(freqs.len());
+                let r = multiplier(f64::from(in_q.scale) / f64::from(out_q.scale))?;
+                let mut params = vec![r.multiplier(), r.shift()];
+                let mut tables = Vec::new();
+                for len in [x.h, x.w] {
+                    let (mut index, mut codes) = (vec![0i32; 2 * len * f], vec![0i8; 2 * len * f * e]);
+                    query_axis(len, f, &freqs, out_q.scale, out_q.zero_point, &mut index, &mut codes)?;
+                    params.extend(index);
+                    tables.push(codes.iter().map(|&v| v as u8).collect::<Vec<u8>>());
+                }
+                debug_assert_eq!(params.len(), 2 + 2 * y.h + 2 * y.w);
+                push_i32(&mut entries, &params);
+                entries.extend(tables);
+            }
             (Op::Sigmoid, _) => {
                 let table = Lut::sigmoid(&LutQuant {
                     input_scale: f64::from(in_q.scale),
@@ -343,6 +374,89 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
         &mut out,
     )?;
     Ok(out)
+}
+
+/// The calibrated quantisation of internal value `k` of layer `i`.
+fn internal(calib: &Calibration, i: usize, k: usize) -> Result<TensorQuant> {
+    let (lo, hi) = calib
+        .internals
+        .get(i)
+        .and_then(|v| v.get(k))
+        .copied()
+        .ok_or_else(|| QuantizeError::Invalid(format!("no range for internal value {k} of layer {i}")))?;
+    Ok(asymmetric(lo, hi))
+}
+
+fn sigmoid_table(from: TensorQuant) -> Result<Vec<u8>> {
+    let table = Lut::sigmoid(&LutQuant {
+        input_scale: f64::from(from.scale),
+        input_zero_point: from.zero_point,
+        output_scale: f64::from(SIGMOID_OUTPUT.scale),
+        output_zero_point: SIGMOID_OUTPUT.zero_point,
+    })?;
+    Ok(table.table().iter().map(|&v| v as u8).collect())
+}
+
+/// The three entries of an scSE layer (see [`blob::expected_entries`]):
+/// weights, params, tables, from its float parameters `[squeeze, its bias,
+/// excite, its bias, spatial, its bias]` and the quantisation of its
+/// internal values.
+fn scse_entries(
+    float: [&Tensor; 6],
+    internal: impl Fn(usize) -> Result<TensorQuant>,
+    in_q: TensorQuant,
+    out_q: TensorQuant,
+) -> Result<[Vec<u8>; 3]> {
+    use crate::float::scse::{CHANNEL_LOGITS, CHANNEL_PRODUCT, SPATIAL_LOGITS, SPATIAL_PRODUCT, SQUEEZED};
+    let [squeeze, squeeze_bias, excite, excite_bias, spatial, spatial_bias] = float;
+    let (squeezed, channel_logits) = (internal(SQUEEZED)?, internal(CHANNEL_LOGITS)?);
+    let (channel_product, spatial_logits, spatial_product) =
+        (internal(CHANNEL_PRODUCT)?, internal(SPATIAL_LOGITS)?, internal(SPATIAL_PRODUCT)?);
+    let layers = [
+        quantize_dense(&squeeze.to_vec2::<f32>()?, &squeeze_bias.to_vec1::<f32>()?, in_q, squeezed)?,
+        quantize_dense(&excite.to_vec2::<f32>()?, &excite_bias.to_vec1::<f32>()?, squeezed, channel_logits)?,
+        quantize_dense(&spatial.to_vec2::<f32>()?, &spatial_bias.to_vec1::<f32>()?, in_q, spatial_logits)?,
+    ];
+    let mut weights = Vec::new();
+    let mut params = Vec::new();
+    for d in &layers {
+        weights.extend(d.weights.iter().map(|&w| w as u8));
+        params.extend(d.bias.iter().chain(&d.multipliers).chain(&d.shifts));
+    }
+    let product =
+        |to: TensorQuant| multiplier(f64::from(in_q.scale) * f64::from(SIGMOID_OUTPUT.scale) / f64::from(to.scale));
+    let (channel, spatial) = (product(channel_product)?, product(spatial_product)?);
+    let twice_max = 2.0 * f64::from(channel_product.scale.max(spatial_product.scale));
+    let a1 = multiplier(f64::from(channel_product.scale) / twice_max)?;
+    let a2 = multiplier(f64::from(spatial_product.scale) / twice_max)?;
+    let ao = multiplier(twice_max / (f64::from(1u32 << ADD_LEFT_SHIFT) * f64::from(out_q.scale)))?;
+    let scalars = [
+        squeezed.zero_point,
+        channel_logits.zero_point,
+        SIGMOID_OUTPUT.zero_point,
+        channel.multiplier(),
+        channel.shift(),
+        channel_product.zero_point,
+        spatial_logits.zero_point,
+        SIGMOID_OUTPUT.zero_point,
+        spatial.multiplier(),
+        spatial.shift(),
+        spatial_product.zero_point,
+        a1.multiplier(),
+        a1.shift(),
+        a2.multiplier(),
+        a2.shift(),
+        ADD_LEFT_SHIFT,
+        ao.multiplier(),
+        ao.shift(),
+        0,
+        0,
+    ];
+    debug_assert_eq!(scalars.len(), blob::SCSE_SCALARS);
+    params.extend(scalars);
+    let mut tables = sigmoid_table(channel_logits)?;
+    tables.extend(sigmoid_table(spatial_logits)?);
+    Ok([weights, params.iter().flat_map(|v| v.to_le_bytes()).collect(), tables])
 }
 
 /// Options of [`export_seeded`].

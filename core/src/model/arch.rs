@@ -83,6 +83,47 @@ pub enum Op {
     Concat,
     /// Logistic sigmoid.
     Sigmoid,
+    /// Max pool over `window × window` windows at stride `stride`, no
+    /// padding. Keeps the input's quantisation.
+    MaxPool {
+        /// Square window extent.
+        window: u8,
+        /// Stride on both axes.
+        stride: u8,
+    },
+    /// scSE attention (Roy et al., MICCAI 2018): channel squeeze-excitation
+    /// through `c / reduction` channels plus spatial excitation, summed.
+    /// Shape preserved.
+    Scse {
+        /// Channel reduction of the squeeze (divides the channels).
+        reduction: u8,
+    },
+    /// The implicit feature pyramid's query
+    /// ([`crate::kernels::reference::implicit`]): the input read at `factor`
+    /// times its resolution through its four nearest points, each with the
+    /// Fourier codes of its offset at the frequencies
+    /// [`implicit_frequency`]`(0..frequencies)`. Output channels
+    /// `4·(C + 2·(1 + 2·frequencies))`.
+    ImplicitQuery {
+        /// Output extent per input extent, both axes.
+        factor: u8,
+        /// Number of Fourier frequencies `K`.
+        frequencies: u8,
+    },
+    /// Bilinear upsampling by `factor`, half-pixel centres (TFLite
+    /// `RESIZE_BILINEAR`, `half_pixel_centers`). Keeps the input's
+    /// quantisation.
+    ResizeBilinear {
+        /// Output extent per input extent, both axes.
+        factor: u8,
+    },
+}
+
+/// Fourier frequency `k` of an [`Op::ImplicitQuery`]: `ω_k = π·2^k`
+/// (radians per input pixel), the NeRF / LIIF positional encoding.
+#[must_use]
+pub fn implicit_frequency(k: u8) -> f32 {
+    core::f32::consts::PI * f32::from(1u16 << (k & 15))
 }
 
 impl Op {
@@ -95,6 +136,10 @@ impl Op {
             Self::Add { .. } => 5,
             Self::Concat => 6,
             Self::Sigmoid => 7,
+            Self::MaxPool { .. } => 8,
+            Self::Scse { .. } => 9,
+            Self::ImplicitQuery { .. } => 10,
+            Self::ResizeBilinear { .. } => 11,
         }
     }
 }
@@ -331,6 +376,53 @@ impl Arch {
         self.push(Op::Sigmoid, &[x], s)
     }
 
+    /// A max pool (no padding): output extent `(input − window) / stride + 1`.
+    pub const fn max_pool(&mut self, x: TensorId, window: u8, stride: u8) -> TensorId {
+        if window == 0 || stride == 0 {
+            return self.fail(ArchError::Parameter);
+        }
+        let s = self.shape(x);
+        let k = window as usize;
+        if s.h < k || s.w < k {
+            return self.fail(ArchError::Shape);
+        }
+        let (oh, ow) = ((s.h - k) / stride as usize + 1, (s.w - k) / stride as usize + 1);
+        self.push(Op::MaxPool { window, stride }, &[x], Shape::new(1, oh, ow, s.c))
+    }
+
+    /// scSE attention (shape preserved); `reduction` must divide the
+    /// channels.
+    pub const fn scse(&mut self, x: TensorId, reduction: u8) -> TensorId {
+        let s = self.shape(x);
+        if reduction == 0 || !s.c.is_multiple_of(reduction as usize) {
+            return self.fail(ArchError::Parameter);
+        }
+        self.push(Op::Scse { reduction }, &[x], s)
+    }
+
+    /// The implicit feature pyramid's query at `factor` times the input's
+    /// resolution with `frequencies` Fourier frequencies (at most
+    /// [`crate::kernels::reference::implicit::MAX_FREQUENCIES`]).
+    pub const fn implicit_query(&mut self, x: TensorId, factor: u8, frequencies: u8) -> TensorId {
+        if factor == 0 || frequencies as usize > crate::kernels::reference::implicit::MAX_FREQUENCIES {
+            return self.fail(ArchError::Parameter);
+        }
+        let s = self.shape(x);
+        let c = crate::kernels::reference::implicit::output_channels(s.c, frequencies as usize);
+        let f = factor as usize;
+        self.push(Op::ImplicitQuery { factor, frequencies }, &[x], Shape::new(1, s.h * f, s.w * f, c))
+    }
+
+    /// Bilinear upsampling by `factor` (half-pixel centres).
+    pub const fn resize_bilinear(&mut self, x: TensorId, factor: u8) -> TensorId {
+        if factor == 0 {
+            return self.fail(ArchError::Parameter);
+        }
+        let s = self.shape(x);
+        let f = factor as usize;
+        self.push(Op::ResizeBilinear { factor }, &[x], Shape::new(1, s.h * f, s.w * f, s.c))
+    }
+
     /// Marks `t` as a graph output.
     pub const fn output(&mut self, t: TensorId) {
         if self.n_outputs >= MAX_OUTPUTS {
@@ -440,7 +532,15 @@ impl Arch {
             Op::FullyConnected { .. } => out * (x.h * x.w * x.c) as u64,
             // Channel convolution plus the per-element scale.
             Op::Eca { kernel } => (y.c as u64) * kernel as u64 + out,
-            Op::Add { .. } | Op::Concat | Op::Sigmoid => 0,
+            // Squeeze and excite FCs, the spatial 1x1 convolution and the
+            // two gate products.
+            Op::Scse { reduction } => {
+                let r = (y.c / reduction as usize) as u64;
+                2 * r * y.c as u64 + (y.h * y.w * y.c) as u64 + 2 * out
+            }
+            // Four neighbours, each weighted per output element.
+            Op::ResizeBilinear { .. } => 4 * out,
+            Op::Add { .. } | Op::Concat | Op::Sigmoid | Op::MaxPool { .. } | Op::ImplicitQuery { .. } => 0,
         }
     }
 
@@ -460,6 +560,15 @@ impl Arch {
             Op::Add { .. } => 4 * 8,
             Op::Concat => 4 * 2 * l.n_inputs as usize,
             Op::Sigmoid => 256,
+            Op::MaxPool { .. } | Op::ResizeBilinear { .. } => 0,
+            Op::Scse { reduction } => {
+                let r = y.c / reduction as usize;
+                (2 * r * y.c + y.c) + 4 * (3 * r + 3 * y.c + 3 + crate::model::blob::SCSE_SCALARS) + 512
+            }
+            Op::ImplicitQuery { frequencies, .. } => {
+                let e = crate::kernels::reference::implicit::encoding_len(frequencies as usize);
+                4 * (2 + 2 * y.h + 2 * y.w) + 2 * y.h * e + 2 * y.w * e
+            }
         }
     }
 
@@ -494,6 +603,10 @@ impl Arch {
                 }
                 Op::FullyConnected { fused } | Op::Add { fused } => (0, 0, 0, fused as u8),
                 Op::Eca { kernel } => (kernel, 0, 0, 0),
+                Op::MaxPool { window, stride } => (window, stride, 0, 0),
+                Op::Scse { reduction } => (reduction, 0, 0, 0),
+                Op::ImplicitQuery { factor, frequencies } => (factor, frequencies, 0, 0),
+                Op::ResizeBilinear { factor } => (factor, 0, 0, 0),
                 Op::Concat | Op::Sigmoid => (0, 0, 0, 0),
             };
             h = h.word(a as u64).word(b as u64).word(c as u64).word(d as u64);

@@ -65,7 +65,8 @@ pub enum Role {
     Shift = 4,
     /// Operator scalars, int32 (see [`expected_entries`]).
     Params = 5,
-    /// A 256-entry int8 lookup table.
+    /// An int8 table: a 256-entry lookup table (activations), or an
+    /// implicit query's offset codes.
     Table = 6,
     /// Scale of every tensor of the description, f32.
     Scales = 7,
@@ -135,6 +136,14 @@ pub const ECA_PARAMS: usize = 8;
 /// multiplier, output shift, 0]`.
 pub const ADD_PARAMS: usize = 8;
 
+/// Operator scalars at the end of an scSE layer's `Params` entry:
+/// `[squeezed zero point, channel logits zero point, channel gate zero
+/// point, channel product (m, s), channel product zero point, spatial
+/// logits zero point, spatial gate zero point, spatial product (m, s),
+/// spatial product zero point, add input1 (m, s), add input2 (m, s), add
+/// left shift, add output (m, s), 0, 0]`.
+pub const SCSE_SCALARS: usize = 20;
+
 /// The entries `arch` needs, in blob order, written into `out`; returns how
 /// many. First the network's tensor scales and zero points, then per layer:
 ///
@@ -145,6 +154,9 @@ pub const ADD_PARAMS: usize = 8;
 /// | add | params i32 ([`ADD_PARAMS`]) |
 /// | concat | params i32: (multiplier, shift) per input |
 /// | sigmoid | table i8 (256) |
+/// | max pool, bilinear resize | none |
+/// | scSE (`r = c / reduction`) | weights i8 (squeeze `[r, c]`, excite `[c, r]`, spatial `[1, c]`, each OHWI), params i32 (bias, multiplier, shift of the squeeze's `r` channels, then of the excite's `c`, then of the spatial one; then [`SCSE_SCALARS`]), table i8 (channel sigmoid, spatial sigmoid: 512) |
+/// | implicit query (output `[1, H', W', _]`, `E` codes per offset) | params i32 (latent requantisation (m, s), then the two input rows of each of the `H'` output rows, then the two columns of each of the `W'` columns), table i8 (row codes, `2·H'·E`), table i8 (column codes, `2·W'·E`) |
 pub fn expected_entries(arch: &Arch, out: &mut [EntrySpec; MAX_ENTRIES]) -> usize {
     let mut n = 0;
     let mut push = |e: EntrySpec| {
@@ -184,6 +196,19 @@ pub fn expected_entries(arch: &Arch, out: &mut [EntrySpec; MAX_ENTRIES]) -> usiz
             Op::Add { .. } => push(e(Role::Params, DType::I32, ADD_PARAMS)),
             Op::Concat => push(e(Role::Params, DType::I32, 2 * l.inputs().len())),
             Op::Sigmoid => push(e(Role::Table, DType::I8, 256)),
+            Op::MaxPool { .. } | Op::ResizeBilinear { .. } => {}
+            Op::Scse { reduction } => {
+                let r = y.c / usize::from(reduction).max(1);
+                push(e(Role::Weights, DType::I8, 2 * r * y.c + y.c));
+                push(e(Role::Params, DType::I32, 3 * r + 3 * y.c + 3 + SCSE_SCALARS));
+                push(e(Role::Table, DType::I8, 512));
+            }
+            Op::ImplicitQuery { frequencies, .. } => {
+                let codes = crate::kernels::reference::implicit::encoding_len(usize::from(frequencies));
+                push(e(Role::Params, DType::I32, 2 + 2 * y.h + 2 * y.w));
+                push(e(Role::Table, DType::I8, 2 * y.h * codes));
+                push(e(Role::Table, DType::I8, 2 * y.w * codes));
+            }
         }
     }
     n

@@ -11,12 +11,15 @@
 use core::ops::Range;
 
 use super::arch::{Arch, Fused, MAX_LAYERS, MAX_TENSORS, Op};
-use super::blob::{self, CRC32, DType, EntrySpec, MAX_ENTRIES, ModelError, Role};
+use super::blob::{self, CRC32, DType, EntrySpec, MAX_ENTRIES, ModelError, Role, SCSE_SCALARS};
 use super::bytes;
 use super::plan::Plan;
 use crate::kernels::Geometry;
+use crate::kernels::reference::implicit::encoding_len;
+use crate::kernels::reference::resize::ResizeBilinearParams;
 use crate::kernels::reference::{
-    self as k, AddParams, ConcatInput, ConvParams, ConvWeights, EcaParams, FullyConnectedParams, Lut, MulParams,
+    self as k, AddParams, AxisTable, ConcatInput, ConvParams, ConvWeights, EcaParams, FullyConnectedParams,
+    ImplicitQueryParams, Lut, MulParams, PoolParams, ScseParams,
 };
 use crate::layout::{Shape, Tensor, TensorMut};
 use crate::quant::{Activation, Requant, Requantization};
@@ -47,6 +50,32 @@ enum LayerParams<'a> {
     Eca { filter: &'a [i8], params: &'a [i32], table: &'a [i8] },
     Scalars(&'a [i32]),
     Table(&'a [i8]),
+    Scse { weights: &'a [i8], params: &'a [i32], tables: &'a [i8] },
+    Implicit { params: &'a [i32], rows: &'a [i8], cols: &'a [i8] },
+}
+
+/// Splits `n` elements off the front of `rest`.
+fn split<'a, T>(rest: &mut &'a [T], n: usize) -> Result<&'a [T], ModelError> {
+    let (head, tail) = rest.split_at_checked(n).ok_or(ModelError::Parameter)?;
+    *rest = tail;
+    Ok(head)
+}
+
+/// Dense weights `[out, 1, 1, depth]` with per-channel requantisation.
+fn dense<'a>(
+    weights: &'a [i8],
+    out: usize,
+    depth: usize,
+    params: &mut &'a [i32],
+) -> Result<ConvWeights<'a>, ModelError> {
+    let bias = split(params, out)?;
+    let multipliers = split(params, out)?;
+    let shifts = split(params, out)?;
+    Ok(ConvWeights {
+        filter: Tensor::new(Shape::new(out, 1, 1, depth), weights)?,
+        bias: Some(bias),
+        requant: Requantization::PerChannel { multipliers, shifts },
+    })
 }
 
 /// What [`verify_blob`] found: an intact blob's
@@ -254,6 +283,25 @@ impl<'a> ValidatedModel<'a> {
                     LayerParams::Scalars(params)
                 }
                 Op::Sigmoid => LayerParams::Table(bytes::as_i8(next(Role::Table)?)),
+                // Pools and resizes keep the quantisation: a blob that gives
+                // the output another one would be read wrongly downstream.
+                Op::MaxPool { .. } | Op::ResizeBilinear { .. } => {
+                    let same = |t: u8| model.quant.get(usize::from(t)).map(|q| (q.scale.to_bits(), q.zero_point));
+                    if same(layer.output) != layer.inputs().first().and_then(|&t| same(t)) {
+                        return Err(ModelError::Parameter);
+                    }
+                    LayerParams::None
+                }
+                Op::Scse { .. } => LayerParams::Scse {
+                    weights: bytes::as_i8(next(Role::Weights)?),
+                    params: ints(next(Role::Params)?)?,
+                    tables: bytes::as_i8(next(Role::Table)?),
+                },
+                Op::ImplicitQuery { .. } => LayerParams::Implicit {
+                    params: ints(next(Role::Params)?)?,
+                    rows: bytes::as_i8(next(Role::Table)?),
+                    cols: bytes::as_i8(next(Role::Table)?),
+                },
             };
         }
         // The validation run: every kernel sees its real shapes and
@@ -486,6 +534,104 @@ impl<'a> ValidatedModel<'a> {
             }
             (Op::Sigmoid, LayerParams::Table(t)) => {
                 table(t)?.apply(inputs[0], y.into_data())?;
+            }
+            (Op::MaxPool { window, stride }, LayerParams::None) => {
+                let (window, stride) = (usize::from(window), usize::from(stride));
+                let p = PoolParams {
+                    window_h: window,
+                    window_w: window,
+                    stride_h: stride,
+                    stride_w: stride,
+                    pad_h: 0,
+                    pad_w: 0,
+                    activation: Activation::NONE,
+                };
+                k::max_pool(x, &p, y)?;
+            }
+            (Op::ResizeBilinear { factor }, LayerParams::None) => {
+                let f = usize::from(factor);
+                k::resize_bilinear(x, &ResizeBilinearParams { factor_h: f, factor_w: f }, y)?;
+            }
+            (Op::Scse { reduction }, LayerParams::Scse { weights, params, tables }) => {
+                let c = shape(x_id).c;
+                let r = c / usize::from(reduction).max(1);
+                let mut w = weights;
+                let mut p = params;
+                let squeeze = dense(split(&mut w, r * c)?, r, c, &mut p)?;
+                let excite = dense(split(&mut w, c * r)?, c, r, &mut p)?;
+                let spatial = dense(split(&mut w, c)?, 1, c, &mut p)?;
+                let v = split(&mut p, SCSE_SCALARS)?;
+                let at = |i: usize| scalar(v, i);
+                let rq = |i: usize| -> Result<Requant, ModelError> { requant(at(i)?, at(i + 1)?) };
+                let channel_gate = table(tables.get(..256).ok_or(ModelError::Parameter)?)?;
+                let spatial_gate = table(tables.get(256..).ok_or(ModelError::Parameter)?)?;
+                let plain = |input_offset: i32, output_offset: i32| FullyConnectedParams {
+                    input_offset,
+                    filter_offset: 0,
+                    output_offset,
+                    activation: Activation::NONE,
+                };
+                let (zp_x, zp_squeezed) = (zp(x_id), at(0)?);
+                let p = ScseParams {
+                    squeeze,
+                    squeeze_params: FullyConnectedParams {
+                        activation: Activation::relu(zp_squeezed)?,
+                        ..plain(-zp_x, zp_squeezed)
+                    },
+                    excite,
+                    excite_params: plain(-zp_squeezed, at(1)?),
+                    channel_gate: &channel_gate,
+                    channel_scale: MulParams {
+                        input1_offset: -zp_x,
+                        input2_offset: -at(2)?,
+                        output: rq(3)?,
+                        output_offset: at(5)?,
+                        activation: Activation::NONE,
+                    },
+                    spatial,
+                    spatial_params: ConvParams {
+                        geometry: Geometry::UNIT,
+                        input_offset: -zp_x,
+                        output_offset: at(6)?,
+                        activation: Activation::NONE,
+                    },
+                    spatial_gate: &spatial_gate,
+                    spatial_scale: MulParams {
+                        input1_offset: -zp_x,
+                        input2_offset: -at(7)?,
+                        output: rq(8)?,
+                        output_offset: at(10)?,
+                        activation: Activation::NONE,
+                    },
+                    combine: AddParams {
+                        input1_offset: -at(5)?,
+                        input1: rq(11)?,
+                        input2_offset: -at(10)?,
+                        input2: rq(13)?,
+                        left_shift: u32::try_from(at(15)?).map_err(|_| ModelError::Parameter)?,
+                        output: rq(16)?,
+                        output_offset: zp(y_id),
+                        activation: Activation::NONE,
+                    },
+                };
+                k::scse(x, &p, scratch, y)?;
+            }
+            (Op::ImplicitQuery { factor, frequencies }, LayerParams::Implicit { params, rows, cols }) => {
+                let (oh, ow) = (shape(y_id).h, shape(y_id).w);
+                let mut p = params;
+                let rq = split(&mut p, 2)?;
+                let row_index = split(&mut p, 2 * oh)?;
+                let col_index = split(&mut p, 2 * ow)?;
+                let q = ImplicitQueryParams {
+                    factor: usize::from(factor),
+                    encoding: encoding_len(usize::from(frequencies)),
+                    rows: AxisTable { index: row_index, codes: rows },
+                    cols: AxisTable { index: col_index, codes: cols },
+                    input_offset: -zp(x_id),
+                    requant: pair(rq, 0)?,
+                    output_offset: zp(y_id),
+                };
+                k::implicit_query(x, &q, y)?;
             }
             _ => return Err(ModelError::Table),
         }

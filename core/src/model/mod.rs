@@ -15,7 +15,7 @@ pub mod plan;
 pub mod testnet;
 pub mod vipe;
 
-pub use arch::{Arch, ArchError, Fused, Layer, Op, TensorId};
+pub use arch::{Arch, ArchError, Fused, Layer, Op, TensorId, implicit_frequency};
 pub use blob::ModelError;
 pub use exec::{BlobIntegrity, TensorQuant, ValidatedModel, blob_crcs, verify_blob};
 pub use plan::Plan;

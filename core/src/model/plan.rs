@@ -23,6 +23,13 @@ pub const fn scratch_len(arch: &Arch, i: usize) -> usize {
     match l.op {
         // Pooled vector and gate: 2 * n * c.
         Op::Eca { .. } => 2 * arch.shape(l.output).c,
+        // Pooled vector, squeezed vector, channel gate, spatial gate and the
+        // two branch products (ScseParams::scratch_len).
+        Op::Scse { reduction } => {
+            let s = arch.shape(l.output);
+            let r = if reduction == 0 { 0 } else { s.c / reduction as usize };
+            2 * s.c + r + s.h * s.w + 2 * s.h * s.w * s.c
+        }
         _ => 0,
     }
 }

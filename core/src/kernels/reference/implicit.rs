@@ -57,13 +57,16 @@ pub const fn output_channels(channels: usize, frequencies: usize) -> usize {
     4 * (channels + 2 * encoding_len(frequencies))
 }
 
-/// The input coordinate of output index `i` and its two neighbours with
-/// their offsets.
-fn neighbours(i: usize, factor: usize, in_len: usize) -> [(usize, f64); 2] {
-    let p = (i as f64 + 0.5) / factor as f64 - 0.5;
+/// The two neighbours of output index `i` on an axis of `in_len` input
+/// points read `factor` times finer, with their offsets `δ` in input pixels
+/// (see the [module docs](self)): the geometry the float model and
+/// [`query_axis`] share. `factor` 0 reads as 1.
+#[must_use]
+pub fn neighbours(i: usize, factor: usize, in_len: usize) -> [(usize, f64); 2] {
+    let p = (i as f64 + 0.5) / factor.max(1) as f64 - 0.5;
     let base = libm::floor(p);
     [0.0, 1.0].map(|a| {
-        let n = (base + a).clamp(0.0, (in_len - 1) as f64);
+        let n = (base + a).clamp(0.0, in_len.saturating_sub(1) as f64);
         (n as usize, p - n)
     })
 }
@@ -88,7 +91,7 @@ pub fn query_axis(
     frequencies: &[f32],
     scale: f32,
     zero_point: i32,
-    index: &mut [u16],
+    index: &mut [i32],
     codes: &mut [i8],
 ) -> Result<(), KernelError> {
     if factor == 0 || factor > crate::layout::MAX_WINDOW {
@@ -114,7 +117,7 @@ pub fn query_axis(
     for i in 0..out_len {
         for (n, delta) in neighbours(i, factor, in_len) {
             let (slot, code) = slots.next().ok_or(KernelError::LengthMismatch)?;
-            *slot = u16::try_from(n).map_err(|_| KernelError::DimensionOutOfRange)?;
+            *slot = i32::try_from(n).map_err(|_| KernelError::DimensionOutOfRange)?;
             let mut values = code.iter_mut();
             if let Some(v) = values.next() {
                 *v = q(delta);
@@ -137,7 +140,7 @@ pub fn query_axis(
 #[derive(Debug, Clone, Copy)]
 pub struct AxisTable<'a> {
     /// Two input indices per output index.
-    pub index: &'a [u16],
+    pub index: &'a [i32],
     /// `E` codes per entry of `index`.
     pub codes: &'a [i8],
 }
@@ -165,7 +168,7 @@ fn check_axis(t: &AxisTable<'_>, out_len: usize, in_len: usize, e: usize) -> Res
     if t.index.len() != 2 * out_len || t.codes.len() != 2 * out_len * e {
         return Err(KernelError::LengthMismatch);
     }
-    if t.index.iter().any(|&n| usize::from(n) >= in_len) {
+    if t.index.iter().any(|&n| usize::try_from(n).map_or(true, |n| n >= in_len)) {
         return Err(KernelError::ShapeMismatch);
     }
     Ok(())
@@ -208,7 +211,9 @@ pub fn implicit_query(
                 let mut slots = pixels.next().ok_or(KernelError::LengthMismatch)?.iter_mut();
                 for (&ny, ry) in row_index.iter().zip(row_codes.chunks_exact(e)) {
                     for (&nx, cx) in col_index.iter().zip(col_codes.chunks_exact(e)) {
-                        let z = input.pixel(n, usize::from(ny), usize::from(nx)).ok_or(KernelError::ShapeMismatch)?;
+                        let (ny, nx) = (usize::try_from(ny), usize::try_from(nx));
+                        let (Ok(ny), Ok(nx)) = (ny, nx) else { return Err(KernelError::ShapeMismatch) };
+                        let z = input.pixel(n, ny, nx).ok_or(KernelError::ShapeMismatch)?;
                         for (&v, slot) in z.iter().zip(slots.by_ref()) {
                             *slot = quant::finish(
                                 i32::from(v) + params.input_offset,
@@ -239,9 +244,9 @@ mod tests {
     use crate::layout::Shape;
 
     /// Tables for one axis as owned vectors.
-    fn axis(in_len: usize, factor: usize, freqs: &[f32], scale: f32, zp: i32) -> (Vec<u16>, Vec<i8>) {
+    fn axis(in_len: usize, factor: usize, freqs: &[f32], scale: f32, zp: i32) -> (Vec<i32>, Vec<i8>) {
         let e = encoding_len(freqs.len());
-        let (mut index, mut codes) = (vec![0u16; 2 * in_len * factor], vec![0i8; 2 * in_len * factor * e]);
+        let (mut index, mut codes) = (vec![0i32; 2 * in_len * factor], vec![0i8; 2 * in_len * factor * e]);
         query_axis(in_len, factor, freqs, scale, zp, &mut index, &mut codes).unwrap();
         (index, codes)
     }
@@ -250,8 +255,8 @@ mod tests {
     /// offsets (raw offsets only: `E = 1`).
     fn plain<'a>(
         factor: usize,
-        rows: &'a (Vec<u16>, Vec<i8>),
-        cols: &'a (Vec<u16>, Vec<i8>),
+        rows: &'a (Vec<i32>, Vec<i8>),
+        cols: &'a (Vec<i32>, Vec<i8>),
     ) -> ImplicitQueryParams<'a> {
         ImplicitQueryParams {
             factor,
@@ -337,7 +342,7 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_errors() {
-        let mut index = vec![0u16; 4];
+        let mut index = vec![0i32; 4];
         let mut codes = vec![0i8; 4];
         assert_eq!(query_axis(1, 0, &[], 1.0, 0, &mut index, &mut codes), Err(KernelError::BadStride));
         assert_eq!(query_axis(0, 2, &[], 1.0, 0, &mut index, &mut codes), Err(KernelError::DimensionOutOfRange));

@@ -13,6 +13,7 @@ pub mod fully_connected;
 pub mod implicit;
 pub mod pad;
 pub mod pool;
+pub mod resize;
 
 pub use activation::{Lut, clamp, clamp_in_place};
 pub use attention::{EcaParams, ScseParams, eca, scse};
@@ -23,6 +24,7 @@ pub use fully_connected::{FullyConnectedParams, fully_connected};
 pub use implicit::{AxisTable, ImplicitQueryParams, implicit_query, query_axis};
 pub use pad::{Padding4, pad};
 pub use pool::{PoolParams, avg_pool, global_avg_pool, max_pool};
+pub use resize::{ResizeBilinearParams, resize_bilinear};
 
 use crate::KernelError;
 

@@ -1,0 +1,102 @@
+//! The operators of the implicit-pose family (max pool, scSE, the implicit
+//! query, bilinear resize) and the test network that holds every operator:
+//! the int8 core against the float definition in candle, each op behind a
+//! convolution so that its input is a calibrated activation rather than the
+//! image. Seeded He-initialised weights, batch norms settled and ranges
+//! calibrated on synthetic images (as the VIPE parity tests). A wrong
+//! channel order, neighbour or code in either implementation drops the
+//! figure far below the floor; the kernels' own exactness is tested in
+//! core.
+
+use orbpose_core::layout::Shape;
+use orbpose_core::model::testnet::TEST_NET;
+use orbpose_core::model::{Arch, Fused};
+use orbpose_host::parity::{self, AlignedBlob};
+use orbpose_host::quantize::{SeededExport, export_seeded};
+
+const TEST_IMAGES: usize = 3;
+
+/// SQNR floor (dB) of an operator's output. Its input, a calibrated
+/// convolution output, is 32–42 dB itself; a broken operator gives under
+/// 10 dB.
+const MIN_OP_SQNR_DB: f64 = 25.0;
+/// Most SQNR an operator may lose against its input (dB): scSE, with six
+/// requantised steps inside, loses the most.
+const MAX_OP_LOSS_DB: f64 = 6.0;
+
+/// Runs `arch` both ways on synthetic images and returns each layer's SQNR.
+fn layer_sqnr(arch: &Arch, seed: u64) -> Vec<f64> {
+    let opts = SeededExport { seed, images: 8, ..SeededExport::default() };
+    let (net, blob) = export_seeded(arch, &opts).expect("export");
+    let blob = AlignedBlob::new(&blob);
+    let s = arch.shape(arch.input());
+    let pixels = parity::synthetic_images(TEST_IMAGES, s.h, s.w, s.c, seed + 100);
+    let cmp = parity::compare(&net, blob.bytes(), &pixels, TEST_IMAGES).expect("compare");
+    let sqnr: Vec<f64> = (0..arch.layer_count()).map(|i| cmp.layer_sqnr_db(i)).collect();
+    for (i, l) in arch.layers().iter().enumerate() {
+        println!("{} layer {i} {:?} -> {:?}: SQNR {:.1} dB", arch.name(), l.op, arch.shape(l.output), sqnr[i]);
+    }
+    sqnr
+}
+
+/// A conv to 8 channels at `stride`, then `op` on it.
+fn behind_conv(name: &'static str, stride: u8, op: impl Fn(&mut Arch, u8) -> u8) -> Arch {
+    let mut a = Arch::new(name, Shape::new(1, 12, 16, 3));
+    let x = a.input();
+    let c = a.conv(x, 8, 3, stride, 1, Fused::Relu, true);
+    let y = op(&mut a, c);
+    a.output(y);
+    assert_eq!(a.check(), Ok(()), "{name} is malformed");
+    a
+}
+
+fn assert_op(arch: &Arch, seed: u64) {
+    let sqnr = layer_sqnr(arch, seed);
+    let [.., input, last] = sqnr[..] else { panic!("{}: fewer than two layers", arch.name()) };
+    assert!(last >= MIN_OP_SQNR_DB, "{}: output SQNR {last:.1} dB < {MIN_OP_SQNR_DB} dB", arch.name());
+    assert!(
+        last >= input - MAX_OP_LOSS_DB,
+        "{}: output SQNR {last:.1} dB, more than {MAX_OP_LOSS_DB} dB below its input's {input:.1} dB",
+        arch.name()
+    );
+}
+
+#[test]
+fn max_pool_int8_matches_float() {
+    assert_op(&behind_conv("max-pool", 1, |a, c| a.max_pool(c, 2, 2)), 31);
+}
+
+#[test]
+fn scse_int8_matches_float() {
+    assert_op(&behind_conv("scse", 1, |a, c| a.scse(c, 2)), 32);
+}
+
+#[test]
+fn implicit_query_int8_matches_float() {
+    assert_op(&behind_conv("implicit-query", 2, |a, c| a.implicit_query(c, 2, 3)), 33);
+}
+
+#[test]
+fn implicit_query_decoded_by_a_1x1_mlp_matches_float() {
+    let arch = behind_conv("implicit-mlp", 2, |a, c| {
+        let q = a.implicit_query(c, 2, 2);
+        let h = a.conv(q, 16, 1, 1, 1, Fused::Relu, false);
+        a.conv(h, 8, 1, 1, 1, Fused::None, false)
+    });
+    assert_op(&arch, 34);
+}
+
+#[test]
+fn resize_bilinear_int8_matches_float() {
+    assert_op(&behind_conv("resize", 2, |a, c| a.resize_bilinear(c, 2)), 35);
+}
+
+#[test]
+fn test_net_with_every_operator_matches_float() {
+    let sqnr = layer_sqnr(&TEST_NET, 36);
+    // A network this small and random accumulates less than the VIPE ones;
+    // every layer stays well above the noise of a broken operator (< 10 dB).
+    for (i, s) in sqnr.iter().enumerate() {
+        assert!(*s >= 20.0, "test-net layer {i}: SQNR {s:.1} dB < 20 dB");
+    }
+}
