@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use crate::parity::AlignedBlob;
 
 /// Host names of the known descriptions, in [`model::KNOWN`] order.
-pub const MODEL_NAMES: [&str; 8] = [
+pub const MODEL_NAMES: [&str; 13] = [
     "vipe-fusion",
     "vipe-fusion-no-eca",
     "vipe-pose",
@@ -15,6 +15,11 @@ pub const MODEL_NAMES: [&str; 8] = [
     "vipe-pose-m5",
     "vipe-pose-m7",
     "vipe-pose-m11",
+    "implicit-detect",
+    "implicit-pose",
+    "implicit-pose-bilinear",
+    "implicit-pose-plain-rt",
+    "implicit-pose-bilinear-plain-rt",
     "test-net",
 ];
 

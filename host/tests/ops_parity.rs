@@ -100,3 +100,61 @@ fn test_net_with_every_operator_matches_float() {
         assert!(*s >= 20.0, "test-net layer {i}: SQNR {s:.1} dB < 20 dB");
     }
 }
+
+/// Share of pixels whose argmax over channels agrees between the two
+/// (NHWC, `c` channels).
+fn argmax_agreement(a: &[f32], b: &[f32], c: usize) -> f64 {
+    let argmax = |v: &[f32]| v.iter().enumerate().max_by(|x, y| x.1.total_cmp(y.1)).map_or(0, |m| m.0);
+    let pixels = a.len() / c;
+    let same = a.chunks_exact(c).zip(b.chunks_exact(c)).filter(|(x, y)| argmax(x) == argmax(y)).count();
+    same as f64 / pixels as f64
+}
+
+/// The implicit-pose networks with seeded weights: every output's SQNR
+/// over the test images, and the SRM's region classes on nearly every
+/// pixel; every layer printed.
+#[test]
+fn implicit_pose_networks_int8_match_float() {
+    use orbpose_core::model::implicit::{
+        BOX_OUTPUT, DETECTOR, HEATMAP_OUTPUT, MASK_OUTPUT, POSE, POSE_BILINEAR, POSE_PLAIN_RT, RT_OUTPUT, SRM_OUTPUT,
+        XYZ_OUTPUT,
+    };
+    // Random weights through up to 48 layers: the SQNR falls from 41 dB
+    // after the first layer to about 13 dB at the last (printed; VIPE's
+    // 33-layer pose net ends near 16 dB). A wrong operator, neighbour or
+    // channel order gives under 5 dB.
+    const MIN_OUTPUT_SQNR_DB: f64 = 10.0;
+    const MIN_SRM_AGREEMENT: f64 = 0.8;
+    for (arch, seed) in [(&POSE, 41), (&POSE_BILINEAR, 42), (&POSE_PLAIN_RT, 43), (&DETECTOR, 44)] {
+        let opts = SeededExport { seed, images: 8, ..SeededExport::default() };
+        let (net, blob) = export_seeded(arch, &opts).expect("export");
+        let blob = AlignedBlob::new(&blob);
+        let s = arch.shape(arch.input());
+        let pixels = parity::synthetic_images(TEST_IMAGES, s.h, s.w, s.c, seed + 100);
+        let cmp = parity::compare(&net, blob.bytes(), &pixels, TEST_IMAGES).expect("compare");
+        println!("{} ({} layers):", arch.name(), arch.layer_count());
+        for (i, l) in arch.layers().iter().enumerate() {
+            println!("  layer {i:2} {:?} -> {:?}: SQNR {:.1} dB", l.op, arch.shape(l.output), cmp.layer_sqnr_db(i));
+        }
+        let detector = arch.name() == "implicit-detect";
+        let outputs: &[usize] =
+            if detector { &[HEATMAP_OUTPUT, BOX_OUTPUT] } else { &[MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, RT_OUTPUT] };
+        for &o in outputs {
+            let pairs: Vec<_> = (0..TEST_IMAGES).map(|k| cmp.output(arch, o, k)).collect();
+            let float: Vec<f32> = pairs.iter().flat_map(|p| p.float.iter().copied()).collect();
+            let int8: Vec<f32> = pairs.iter().flat_map(|p| p.int8.iter().copied()).collect();
+            let sqnr = parity::sqnr_db(&float, &int8);
+            let worst = pairs.iter().map(|p| p.max_abs_error() / p.range).fold(0f32, f32::max);
+            println!("  output {o}: SQNR {sqnr:.1} dB, largest error {worst:.3} of the range");
+            assert!(sqnr >= MIN_OUTPUT_SQNR_DB, "{} output {o}: SQNR {sqnr:.1} dB", arch.name());
+        }
+        if !detector {
+            for k in 0..TEST_IMAGES {
+                let srm = cmp.output(arch, SRM_OUTPUT, k);
+                let agree = argmax_agreement(&srm.float, &srm.int8, arch.shape(arch.outputs()[SRM_OUTPUT]).c);
+                println!("  input {k}: SRM region agreement {:.1} %", 100.0 * agree);
+                assert!(agree >= MIN_SRM_AGREEMENT, "{}: SRM agrees on {:.1} %", arch.name(), 100.0 * agree);
+            }
+        }
+    }
+}

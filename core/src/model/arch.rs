@@ -11,9 +11,9 @@ use core::fmt;
 use crate::layout::Shape;
 
 /// Most tensors in one description.
-pub const MAX_TENSORS: usize = 48;
+pub const MAX_TENSORS: usize = 64;
 /// Most layers in one description.
-pub const MAX_LAYERS: usize = 48;
+pub const MAX_LAYERS: usize = 64;
 /// Most inputs of one layer (concatenation).
 pub const MAX_INPUTS: usize = 4;
 /// Most graph outputs.

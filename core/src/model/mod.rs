@@ -10,6 +10,7 @@ pub mod arch;
 pub mod blob;
 pub mod bytes;
 pub mod exec;
+pub mod implicit;
 pub mod pipeline;
 pub mod plan;
 pub mod testnet;
@@ -21,9 +22,10 @@ pub use exec::{BlobIntegrity, TensorQuant, ValidatedModel, blob_crcs, verify_blo
 pub use plan::Plan;
 
 /// Every description this build knows: the VIPE defaults, the paper's
-/// ablations (no ECA, no MSF, M in {5, 7, 11}) and the
-/// [`testnet::TEST_NET`].
-pub static KNOWN: [Arch; 8] = [
+/// ablations (no ECA, no MSF, M in {5, 7, 11}), the implicit-pose detector
+/// and pose networks with their ablations (bilinear pyramid, plain RT head)
+/// and the [`testnet::TEST_NET`].
+pub static KNOWN: [Arch; 13] = [
     vipe::FUSION,
     vipe::FUSION_NO_ECA,
     vipe::POSE,
@@ -31,6 +33,11 @@ pub static KNOWN: [Arch; 8] = [
     vipe::POSE_M5,
     vipe::POSE_M7,
     vipe::POSE_M11,
+    implicit::DETECTOR,
+    implicit::POSE,
+    implicit::POSE_BILINEAR,
+    implicit::POSE_PLAIN_RT,
+    implicit::POSE_BILINEAR_PLAIN_RT,
     testnet::TEST_NET,
 ];
 

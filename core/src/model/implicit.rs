@@ -1,0 +1,320 @@
+//! The implicit-pose networks ("End-to-End Implicit Object Pose
+//! Estimation", Sensors 2024, 24(17) 5721), sized for a microcontroller, as
+//! [`Arch`] descriptions. GDR-Net's pipeline (Wang et al., CVPR 2021), which
+//! the paper builds on: a detector finds each object, its region of interest
+//! is cropped from the fused image and resized, and the pose network reads
+//! the pose from the crop.
+//!
+//! - **Detector** ([`detector`]): the fused RGB image `[1, H, W, 3]` through
+//!   four stride-2 stages to stride 8; CenterNet-style heads there: a
+//!   per-class centre heat map (logits, one channel per object class) and a
+//!   box (centre offset within the cell and log width and height, 4
+//!   channels). The class and 2D box branches.
+//! - **Pose** ([`pose`]): the region of interest `[1, S, S, 3 + K]`: fused RGB
+//!   plus one constant plane per object class (one-hot: which of the `K`
+//!   objects the crop holds). A backbone of four stride-2 stages (strides 2
+//!   to 16), then a top-down feature pyramid to stride 2. At each level the
+//!   coarser map is projected to a latent code by a 1×1 convolution,
+//!   **queried** at the finer grid by the implicit feature pyramid (I-FPN:
+//!   four nearest points and the Fourier codes of their offsets, decoded by
+//!   a two-layer 1×1 MLP f_θ), and added to the backbone's map of that level
+//!   (the fusion of estimated and original maps). [`Pyramid::Bilinear`] is
+//!   the ablation: the latent code bilinearly upsampled and projected by one
+//!   1×1 convolution. Heads at stride 2: the visible mask (1 channel), the
+//!   surface-region map (SRM, `R + 1` classes with background) and the dense
+//!   2D-3D correspondence map (body-frame XYZ, 3 channels, each divided by
+//!   the object's half extent).
+//! - **DP-PnP** (the pose head, [`Head::DpPnp`]): two streams, one reading
+//!   the XYZ map and one the SRM logits with the mask. Each stream is a 1×1
+//!   convolution, then two stages of a 3×3 stride-2 convolution with
+//!   bidirectional lateral connections (each stream adds a 1×1 projection
+//!   of the other) and scSE attention, then a 2×2 max pool. The two streams
+//!   are concatenated into a shared fully connected layer, then two heads: a
+//!   9D rotation (projected to SO(3) by SVD special orthogonalisation,
+//!   [`crate::rotation`]) and a scale-invariant translation (3).
+//!   [`Head::Plain`] is the ablation: the same heads regressed from the
+//!   pyramid's features by strided convolutions, without the
+//!   correspondence maps.
+
+use super::arch::{Arch, Fused, TensorId};
+use crate::layout::Shape;
+
+/// Object classes of the built-in scenes: the spacecraft, the rocket body
+/// (symmetric about its axis) and the solar-panel fragment.
+pub const OBJECTS: usize = 3;
+/// Surface regions of the SRM head (the first `REGIONS` of the renderer's
+/// farthest-point keypoints; `REGIONS + 1` classes with the background).
+pub const REGIONS: usize = 16;
+/// Side of the pose network's square region of interest, pixels.
+pub const ROI: usize = 64;
+
+/// How the pyramid brings a coarse map to the next finer level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pyramid {
+    /// The implicit query with `frequencies` Fourier frequencies, decoded by
+    /// a two-layer 1×1 MLP.
+    Implicit {
+        /// `K`: frequencies `π·2^k`, `k < K`.
+        frequencies: u8,
+    },
+    /// Bilinear upsampling and one 1×1 projection (the ablation).
+    Bilinear,
+}
+
+/// How the pose is read out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Head {
+    /// DP-PnP on the XYZ and SRM maps (the paper's TSN).
+    DpPnp,
+    /// Rotation and translation regressed from the pyramid's features
+    /// (the ablation's plain RT head).
+    Plain,
+}
+
+/// Hyper-parameters of the pose network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PoseConfig {
+    /// Region-of-interest side (a multiple of 16).
+    pub roi: usize,
+    /// Object classes (one-hot input planes).
+    pub objects: usize,
+    /// Surface regions of the SRM head.
+    pub regions: usize,
+    /// The pyramid's upsampling.
+    pub pyramid: Pyramid,
+    /// The pose head.
+    pub head: Head,
+}
+
+impl PoseConfig {
+    /// The default embedded configuration: implicit pyramid with `K = 2`,
+    /// DP-PnP.
+    pub const DEFAULT: Self = Self {
+        roi: ROI,
+        objects: OBJECTS,
+        regions: REGIONS,
+        pyramid: Pyramid::Implicit { frequencies: 2 },
+        head: Head::DpPnp,
+    };
+}
+
+/// Position of the mask logits in [`Arch::outputs`] of [`pose`].
+pub const MASK_OUTPUT: usize = 0;
+/// Position of the SRM logits.
+pub const SRM_OUTPUT: usize = 1;
+/// Position of the XYZ map.
+pub const XYZ_OUTPUT: usize = 2;
+/// Position of the fused rotation and translation head: 9 rotation values
+/// (row-major 3×3, before projection to SO(3)) then 3 translation values.
+pub const RT_OUTPUT: usize = 3;
+
+/// One pyramid step: `coarse` to the grid of `skip` (twice as fine), added
+/// to it, through a latent code of `latent` channels (and, implicit, an MLP
+/// of `hidden` channels).
+const fn pyramid_step(
+    a: &mut Arch,
+    coarse: TensorId,
+    skip: TensorId,
+    (latent, hidden): (usize, usize),
+    pyramid: Pyramid,
+) -> TensorId {
+    let out = a.shape(skip).c;
+    let latent = a.conv(coarse, latent, 1, 1, 1, Fused::None, false);
+    let estimated = match pyramid {
+        Pyramid::Implicit { frequencies } => {
+            let q = a.implicit_query(latent, 2, frequencies);
+            let h = a.conv(q, hidden, 1, 1, 1, Fused::Relu, false);
+            a.conv(h, out, 1, 1, 1, Fused::None, false)
+        }
+        Pyramid::Bilinear => {
+            let up = a.resize_bilinear(latent, 2);
+            a.conv(up, out, 1, 1, 1, Fused::None, false)
+        }
+    };
+    a.add(estimated, skip, Fused::Relu)
+}
+
+/// One DP-PnP stage on both streams: 3×3 stride-2 convolutions to `c`
+/// channels, bidirectional lateral 1×1 projections added, scSE.
+const fn dp_pnp_stage(a: &mut Arch, xyz: TensorId, srm: TensorId, c: usize) -> (TensorId, TensorId) {
+    let x = a.conv(xyz, c, 3, 2, 1, Fused::Relu, true);
+    let s = a.conv(srm, c, 3, 2, 1, Fused::Relu, true);
+    let from_s = a.conv(s, c, 1, 1, 1, Fused::None, false);
+    let from_x = a.conv(x, c, 1, 1, 1, Fused::None, false);
+    let x = a.add(x, from_s, Fused::Relu);
+    let s = a.add(s, from_x, Fused::Relu);
+    (a.scse(x, 4), a.scse(s, 4))
+}
+
+/// The pose network for `cfg`.
+#[must_use]
+pub const fn pose(cfg: PoseConfig) -> Arch {
+    let name = match (cfg.pyramid, cfg.head) {
+        (Pyramid::Implicit { .. }, Head::DpPnp) => "implicit-pose",
+        (Pyramid::Bilinear, Head::DpPnp) => "implicit-pose-bilinear",
+        (Pyramid::Implicit { .. }, Head::Plain) => "implicit-pose-plain-rt",
+        (Pyramid::Bilinear, Head::Plain) => "implicit-pose-bilinear-plain-rt",
+    };
+    let mut a = Arch::new(name, Shape::new(1, cfg.roi, cfg.roi, 3 + cfg.objects));
+    let x = a.input();
+    // Backbone: strides 2, 4, 8, 16.
+    let c1 = a.conv(x, 16, 3, 2, 1, Fused::Relu, true);
+    let c2 = a.conv(c1, 32, 3, 2, 1, Fused::Relu, true);
+    let c3 = a.conv(c2, 48, 3, 2, 1, Fused::Relu, true);
+    let c4 = a.conv(c3, 64, 3, 2, 1, Fused::Relu, true);
+    // (latent, MLP hidden) channels per level.
+    let p3 = pyramid_step(&mut a, c4, c3, (24, 48), cfg.pyramid);
+    let p2 = pyramid_step(&mut a, p3, c2, (24, 48), cfg.pyramid);
+    let p1 = pyramid_step(&mut a, p2, c1, (16, 32), cfg.pyramid);
+    let features = a.conv(p1, 32, 3, 1, 1, Fused::Relu, true);
+    let mask = a.conv(features, 1, 1, 1, 1, Fused::None, false);
+    let srm = a.conv(features, cfg.regions + 1, 1, 1, 1, Fused::None, false);
+    let xyz = a.conv(features, 3, 1, 1, 1, Fused::None, false);
+    let pooled = match cfg.head {
+        Head::DpPnp => {
+            let xs = a.conv(xyz, 32, 1, 1, 1, Fused::Relu, false);
+            let srm_mask = a.concat(&[srm, mask]);
+            let ss = a.conv(srm_mask, 32, 1, 1, 1, Fused::Relu, false);
+            let (xs, ss) = dp_pnp_stage(&mut a, xs, ss, 32);
+            let (xs, ss) = dp_pnp_stage(&mut a, xs, ss, 64);
+            let xs = a.max_pool(xs, 2, 2);
+            let ss = a.max_pool(ss, 2, 2);
+            a.concat(&[xs, ss])
+        }
+        Head::Plain => {
+            let d = a.conv(p1, 64, 3, 2, 1, Fused::Relu, true);
+            let d = a.conv(d, 128, 3, 2, 1, Fused::Relu, true);
+            a.max_pool(d, 2, 2)
+        }
+    };
+    // A 1×1 bottleneck keeps the fully connected layer at 512 × 256.
+    let pooled = a.conv(pooled, 32, 1, 1, 1, Fused::Relu, false);
+    let hidden = a.fully_connected(pooled, 256, Fused::Relu);
+    let rt = a.fully_connected(hidden, 12, Fused::None);
+    a.output(mask);
+    a.output(srm);
+    a.output(xyz);
+    a.output(rt);
+    a
+}
+
+/// Hyper-parameters of the detector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DetectorConfig {
+    /// Input height (a multiple of 8).
+    pub height: usize,
+    /// Input width (a multiple of 8).
+    pub width: usize,
+    /// Object classes (heat-map channels).
+    pub objects: usize,
+}
+
+impl DetectorConfig {
+    /// The default: the VIPE grid, the built-in objects.
+    pub const DEFAULT: Self =
+        Self { height: super::vipe::GRID_HEIGHT, width: super::vipe::GRID_WIDTH, objects: OBJECTS };
+}
+
+/// Position of the centre heat-map logits in [`Arch::outputs`] of
+/// [`detector`].
+pub const HEATMAP_OUTPUT: usize = 0;
+/// Position of the box map: per cell, the centre offset in cells (x, y) and
+/// the log of the box width and height in cells.
+pub const BOX_OUTPUT: usize = 1;
+/// Stride of the detector's output grid.
+pub const DETECTOR_STRIDE: usize = 8;
+
+/// The detector for `cfg`.
+#[must_use]
+pub const fn detector(cfg: DetectorConfig) -> Arch {
+    let mut a = Arch::new("implicit-detect", Shape::new(1, cfg.height, cfg.width, 3));
+    let x = a.input();
+    let c1 = a.conv(x, 16, 3, 2, 1, Fused::Relu, true);
+    let c2 = a.conv(c1, 32, 3, 2, 1, Fused::Relu, true);
+    let c3 = a.conv(c2, 48, 3, 2, 1, Fused::Relu, true);
+    // Context at stride 8: a dilated 3×3 sees 40 px of the input.
+    let c4 = a.conv(c3, 48, 3, 1, 2, Fused::Relu, true);
+    let c5 = a.conv(c4, 48, 3, 1, 3, Fused::Relu, true);
+    let features = a.add(c3, c5, Fused::None);
+    let h = a.conv(features, 32, 3, 1, 1, Fused::Relu, false);
+    let heat = a.conv(h, cfg.objects, 1, 1, 1, Fused::None, false);
+    let boxes = a.conv(h, 4, 1, 1, 1, Fused::None, false);
+    a.output(heat);
+    a.output(boxes);
+    a
+}
+
+/// The default pose network.
+pub const POSE: Arch = pose(PoseConfig::DEFAULT);
+/// The bilinear pyramid (ablation).
+pub const POSE_BILINEAR: Arch = pose(PoseConfig { pyramid: Pyramid::Bilinear, ..PoseConfig::DEFAULT });
+/// The plain RT head (ablation).
+pub const POSE_PLAIN_RT: Arch = pose(PoseConfig { head: Head::Plain, ..PoseConfig::DEFAULT });
+/// The bilinear pyramid with the plain RT head (ablation).
+pub const POSE_BILINEAR_PLAIN_RT: Arch =
+    pose(PoseConfig { pyramid: Pyramid::Bilinear, head: Head::Plain, ..PoseConfig::DEFAULT });
+/// The default detector.
+pub const DETECTOR: Arch = detector(DetectorConfig::DEFAULT);
+
+/// Activation arena budget: as VIPE's, the Cortex-M7's 512 KiB AXI SRAM
+/// less room for everything else.
+pub const ARENA_BUDGET: usize = super::vipe::ARENA_BUDGET;
+/// Multiply-accumulates of the detector plus one pose network run (one
+/// object).
+pub const MACS_BUDGET: u64 = 60_000_000;
+
+const _: () = assert!(POSE.check().is_ok(), "implicit pose description is malformed");
+const _: () = assert!(POSE_BILINEAR.check().is_ok(), "bilinear pose description is malformed");
+const _: () = assert!(POSE_PLAIN_RT.check().is_ok(), "plain-RT pose description is malformed");
+const _: () = assert!(POSE_BILINEAR_PLAIN_RT.check().is_ok(), "bilinear plain-RT description is malformed");
+const _: () = assert!(DETECTOR.check().is_ok(), "detector description is malformed");
+const _: () = assert!(super::Plan::new(&POSE).arena_len() <= ARENA_BUDGET, "pose arena over budget");
+const _: () = assert!(super::Plan::new(&DETECTOR).arena_len() <= ARENA_BUDGET, "detector arena over budget");
+const _: () = assert!(DETECTOR.macs() + POSE.macs() <= MACS_BUDGET, "MACs over budget");
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+
+    use super::*;
+    use crate::model::Plan;
+    use crate::model::vipe::parameter_bytes;
+
+    #[test]
+    fn budgets() {
+        for a in [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT, &POSE_BILINEAR_PLAIN_RT, &DETECTOR] {
+            let plan = Plan::new(a);
+            std::println!(
+                "{}: {} layers, arena {} B (no reuse {} B), {} MACs, {} parameter bytes",
+                a.name(),
+                a.layer_count(),
+                plan.arena_len(),
+                plan.tensor_bytes(),
+                a.macs(),
+                parameter_bytes(a)
+            );
+            assert!(plan.arena_len() <= ARENA_BUDGET, "{}: arena {}", a.name(), plan.arena_len());
+        }
+    }
+
+    #[test]
+    fn shapes_follow_the_design() {
+        let out = |a: &Arch, o: usize| a.shape(a.outputs()[o]);
+        for a in [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT] {
+            assert_eq!(a.shape(a.input()), Shape::new(1, ROI, ROI, 3 + OBJECTS));
+            assert_eq!(out(a, MASK_OUTPUT), Shape::new(1, ROI / 2, ROI / 2, 1));
+            assert_eq!(out(a, SRM_OUTPUT), Shape::new(1, ROI / 2, ROI / 2, REGIONS + 1));
+            assert_eq!(out(a, XYZ_OUTPUT), Shape::new(1, ROI / 2, ROI / 2, 3));
+            assert_eq!(out(a, RT_OUTPUT), Shape::new(1, 1, 1, 12));
+        }
+        assert_eq!(out(&DETECTOR, HEATMAP_OUTPUT), Shape::new(1, 16, 20, OBJECTS));
+        assert_eq!(out(&DETECTOR, BOX_OUTPUT), Shape::new(1, 16, 20, 4));
+        // The variants are distinct descriptions (blobs cannot be swapped).
+        let hashes = [POSE.hash(), POSE_BILINEAR.hash(), POSE_PLAIN_RT.hash(), POSE_BILINEAR_PLAIN_RT.hash()];
+        for (i, a) in hashes.iter().enumerate() {
+            for b in &hashes[i + 1..] {
+                assert_ne!(a, b);
+            }
+        }
+    }
+}
