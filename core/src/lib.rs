@@ -72,6 +72,7 @@ pub mod pnp;
 pub mod pose;
 pub mod quant;
 pub mod register;
+pub mod roi;
 pub mod rotation;
 pub mod telemetry;
 pub mod vospi;

@@ -23,6 +23,7 @@ pub mod commands;
 pub mod conformance;
 pub mod eval;
 pub mod float;
+pub mod implicit;
 pub mod inspect;
 pub mod parity;
 pub mod plots;

@@ -1,0 +1,5 @@
+//! Training and evaluation of the implicit-pose family.
+
+pub mod data;
+pub mod eval;
+pub mod train;
