@@ -109,6 +109,67 @@ impl From<Pose> for RigidPose {
     }
 }
 
+/// The rotation `Q` that takes the optical axis `+z` to the ray through
+/// `t` by the shortest arc (the identity for `t` on the axis, or for a `t`
+/// that is zero or not finite).
+///
+/// A crop around an object looks the same for every ray it is seen along
+/// when the *allocentric* rotation `Qᵀ·R` is the same (Kundu et al. 2018;
+/// GDR-Net): the pose network reads that from a crop, and
+/// [`egocentric`] turns it back.
+#[must_use]
+pub fn ray_rotation(t: [f32; 3]) -> Mat3 {
+    let n = libm::sqrtf(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]);
+    if !(n.is_finite() && n > 0.0) {
+        return RigidPose::IDENTITY.rotation;
+    }
+    let d = [t[0] / n, t[1] / n, t[2] / n];
+    // Axis e_z × d = (−d_y, d_x, 0), |axis| = sin θ, cos θ = d_z.
+    let (ax, ay) = (-d[1], d[0]);
+    let s = libm::sqrtf(ax * ax + ay * ay);
+    let c = d[2];
+    if s < 1e-7 {
+        return if c > 0.0 {
+            RigidPose::IDENTITY.rotation
+        } else {
+            [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+        };
+    }
+    let (kx, ky) = (ax / s, ay / s);
+    // Rodrigues with k = (kx, ky, 0): R = I + sin θ K + (1 − cos θ) K².
+    let v = 1.0 - c;
+    [[1.0 - v * ky * ky, v * kx * ky, s * ky], [v * kx * ky, 1.0 - v * kx * kx, -s * kx], [-s * ky, s * kx, c]]
+}
+
+fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
+    let mut out = [[0.0f32; 3]; 3];
+    for (row, a_row) in out.iter_mut().zip(a) {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = a_row.iter().zip(b).map(|(x, b_row)| x * b_row.get(j).copied().unwrap_or(0.0)).sum();
+        }
+    }
+    out
+}
+
+fn transpose(a: &Mat3) -> Mat3 {
+    let [[a0, a1, a2], [b0, b1, b2], [c0, c1, c2]] = *a;
+    [[a0, b0, c0], [a1, b1, c1], [a2, b2, c2]]
+}
+
+/// The allocentric rotation `Qᵀ·R` of an object at `t` with (egocentric)
+/// rotation `r`; see [`ray_rotation`].
+#[must_use]
+pub fn allocentric(r: &Mat3, t: [f32; 3]) -> Mat3 {
+    mat_mul(&transpose(&ray_rotation(t)), r)
+}
+
+/// The egocentric rotation `Q·R_allo` of an object at `t`; the inverse of
+/// [`allocentric`].
+#[must_use]
+pub fn egocentric(r_allo: &Mat3, t: [f32; 3]) -> Mat3 {
+    mat_mul(&ray_rotation(t), r_allo)
+}
+
 /// A pinhole camera (no distortion: the registered images are rectified).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -169,6 +230,33 @@ mod tests {
         let p = Pose { translation: [0.0; 3], euler: Euler { rx: core::f32::consts::FRAC_PI_2, ..Euler::default() } };
         let q = p.transform([0.0, 1.0, 0.0]);
         assert!(close(q[0], 0.0) && close(q[1], 0.0) && close(q[2], 1.0), "{q:?} {r:?}");
+    }
+
+    #[test]
+    fn ray_rotation_takes_the_axis_to_the_ray_and_allocentric_round_trips() {
+        for t in [[0.3f32, -0.2, 3.0], [-1.0, 0.5, 2.0], [0.0, 0.0, 4.0], [1e-9, 0.0, 1.0], [0.0, 0.0, -2.0]] {
+            let q = ray_rotation(t);
+            let n = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+            // Q e_z = the third column = t / |t|.
+            for (row, &ti) in q.iter().zip(&t) {
+                assert!((row[2] - ti / n).abs() < 1e-6, "{q:?} {t:?}");
+            }
+            let qq = mat_mul(&transpose(&q), &q);
+            for (i, row) in qq.iter().enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    assert!((v - if i == j { 1.0 } else { 0.0 }).abs() < 1e-6, "QᵀQ {qq:?}");
+                }
+            }
+            let r = Euler { rx: 0.4, ry: -0.3, rz: 1.1 }.to_matrix();
+            let back = egocentric(&allocentric(&r, t), t);
+            for (a, b) in back.iter().flatten().zip(r.iter().flatten()) {
+                assert!((a - b).abs() < 1e-6);
+            }
+        }
+        // Shortest arc: a ray in the x-z plane rotates about y only.
+        let q = ray_rotation([1.0, 0.0, 1.0]);
+        assert!(q[1][1] > 0.999_999 && q[0][1].abs() < 1e-7 && q[2][1].abs() < 1e-7, "{q:?}");
+        assert_eq!(ray_rotation([f32::NAN, 0.0, 1.0]), RigidPose::IDENTITY.rotation);
     }
 
     #[test]

@@ -43,6 +43,10 @@ enum Command {
     /// Evaluate the int8 pipeline on a rendered folder (E_pos, E_ori, ESA
     /// score, per-axis errors, fusion metrics).
     Eval(orbpose_host::commands::eval::EvalArgs),
+    /// Evaluate the implicit-pose network on a folder rendered with
+    /// `--ground-truth`: ADD(-S) at 0.1 d per object, its own pose and EPnP
+    /// on its correspondences.
+    EvalImplicit(orbpose_host::commands::implicit::ImplicitEvalArgs),
     /// Compare a trained checkpoint with its int8 blob on rendered pairs
     /// (per-layer SQNR, output PSNR / errors).
     Parity(orbpose_host::commands::parity::ParityArgs),
@@ -78,6 +82,7 @@ fn main() -> ExitCode {
         Command::Parity(args) => report("parity", orbpose_host::commands::parity::run(&args)),
         Command::Demo(args) => report("demo", orbpose_host::commands::eval::demo(&args)),
         Command::Eval(args) => report("eval", orbpose_host::commands::eval::run(&args)),
+        Command::EvalImplicit(args) => report("eval-implicit", orbpose_host::commands::implicit::run(&args)),
         Command::Results(args) => report("results", orbpose_host::commands::results::run(&args)),
         Command::Tm(args) => report("tm", orbpose_host::commands::tm::run(&args)),
     }

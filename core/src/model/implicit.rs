@@ -38,6 +38,9 @@
 
 use super::arch::{Arch, Fused, TensorId};
 use crate::layout::Shape;
+use crate::pose::{Camera, RigidPose, egocentric};
+use crate::roi::Roi;
+use crate::rotation::{self, RotationError};
 
 /// Object classes of the built-in scenes: the spacecraft, the rocket body
 /// (symmetric about its axis) and the solar-panel fragment.
@@ -263,6 +266,68 @@ pub const ARENA_BUDGET: usize = super::vipe::ARENA_BUDGET;
 /// object).
 pub const MACS_BUDGET: u64 = 60_000_000;
 
+/// Why a pose could not be read from the pose network's output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum DecodeError {
+    /// The 9D rotation has no projection to SO(3).
+    Rotation(RotationError),
+    /// The translation is not finite, or not in front of the camera.
+    Translation,
+}
+
+impl core::fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Rotation(e) => write!(f, "rotation: {e}"),
+            Self::Translation => f.write_str("the translation is not finite or not in front of the camera"),
+        }
+    }
+}
+
+/// The scale-invariant translation (SITE, GDR-Net) of an object at `t`
+/// (metres) of diameter `diameter` seen in `roi`: the offset of its
+/// projected centre from the ROI's centre in ROI sides, and its depth
+/// divided by the depth at which its diameter would span the ROI,
+/// `z · side / (f_x · diameter)` (about 1.5 for GDR-Net's zoom). All three
+/// are of order one whatever the distance. `None` for a point behind the
+/// camera or a degenerate ROI or diameter.
+#[must_use]
+pub fn site(t: [f32; 3], roi: &Roi, camera: &Camera, diameter: f32) -> Option<[f32; 3]> {
+    let [u, v] = camera.project(t)?;
+    let out = [(u - roi.cx) / roi.side, (v - roi.cy) / roi.side, t[2] * roi.side / (camera.fx * diameter)];
+    out.iter().all(|x| x.is_finite()).then_some(out)
+}
+
+/// The translation (metres) of a SITE `s` in `roi`; the inverse of
+/// [`site`]. `None` unless it is finite and in front of the camera.
+#[must_use]
+pub fn from_site(s: [f32; 3], roi: &Roi, camera: &Camera, diameter: f32) -> Option<[f32; 3]> {
+    let (u, v) = (roi.cx + s[0] * roi.side, roi.cy + s[1] * roi.side);
+    let z = s[2] * camera.fx * diameter / roi.side;
+    let t = [(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z];
+    (t.iter().all(|x| x.is_finite()) && z > 0.0).then_some(t)
+}
+
+/// The pose from the pose network's RT output (dequantised) for an object
+/// of diameter `diameter` cropped at `roi`: the first 9 values, the
+/// allocentric rotation rows first, projected to SO(3) by SVD special
+/// orthogonalisation and made egocentric along the translation's ray; the
+/// last 3, the [`site`].
+///
+/// # Errors
+/// [`DecodeError::Translation`] for a translation that is not finite or
+/// behind the camera; [`DecodeError::Rotation`] if the rotation cannot be
+/// projected.
+pub fn decode_pose(rt: &[f32; 12], roi: &Roi, camera: &Camera, diameter: f32) -> Result<RigidPose, DecodeError> {
+    let [r0, r1, r2, r3, r4, r5, r6, r7, r8, s0, s1, s2] = *rt;
+    let t = from_site([s0, s1, s2], roi, camera, diameter).ok_or(DecodeError::Translation)?;
+    let m = rotation::from_nine(&[r0, r1, r2, r3, r4, r5, r6, r7, r8]);
+    let allo = rotation::special_orthogonalize(&m).map_err(DecodeError::Rotation)?;
+    Ok(RigidPose { rotation: egocentric(&allo, t), translation: t })
+}
+
 const _: () = assert!(POSE.check().is_ok(), "implicit pose description is malformed");
 const _: () = assert!(POSE_BILINEAR.check().is_ok(), "bilinear pose description is malformed");
 const _: () = assert!(POSE_PLAIN_RT.check().is_ok(), "plain-RT pose description is malformed");
@@ -295,6 +360,55 @@ mod tests {
             );
             assert!(plan.arena_len() <= ARENA_BUDGET, "{}: arena {}", a.name(), plan.arena_len());
         }
+    }
+
+    #[test]
+    fn site_round_trips_and_is_scale_invariant() {
+        let cam = Camera::VIPE_1920.resampled(160, 128);
+        let roi = Roi { cx: 70.0, cy: 60.0, side: 50.0 };
+        let t = [-0.2f32, 0.1, 3.0];
+        let s = site(t, &roi, &cam, 1.5).expect("in front");
+        let back = from_site(s, &roi, &cam, 1.5).expect("finite");
+        for (a, b) in back.iter().zip(&t) {
+            assert!((a - b).abs() < 1e-5, "{back:?} {t:?}");
+        }
+        // Twice as far, seen in a ROI half the side around the same centre
+        // ray: the same depth term.
+        let far = [t[0] * 2.0, t[1] * 2.0, t[2] * 2.0];
+        let [u, v] = cam.project(far).expect("in front");
+        let small = Roi { cx: u, cy: v, side: 25.0 };
+        let s2 = site(far, &small, &cam, 1.5).expect("in front");
+        assert!((s2[2] - s[2]).abs() < 1e-5 && s2[0].abs() < 1e-5 && s2[1].abs() < 1e-5, "{s2:?}");
+        assert_eq!(site([0.0, 0.0, -1.0], &roi, &cam, 1.5), None);
+        assert_eq!(from_site([0.0, 0.0, -1.0], &roi, &cam, 1.5), None);
+    }
+
+    #[test]
+    fn decode_pose_reads_allocentric_rotation_and_site() {
+        use crate::pose::{Euler, allocentric};
+        let cam = Camera::VIPE_1920.resampled(160, 128);
+        let roi = Roi { cx: 90.0, cy: 40.0, side: 60.0 };
+        let truth =
+            RigidPose { rotation: Euler { rx: 0.2, ry: -0.4, rz: 0.9 }.to_matrix(), translation: [0.3, -0.4, 2.5] };
+        let allo = allocentric(&truth.rotation, truth.translation);
+        let s = site(truth.translation, &roi, &cam, 1.2).expect("in front");
+        let mut rt = [0.0f32; 12];
+        for (slot, v) in rt.iter_mut().zip(allo.iter().flatten().chain(&s)) {
+            *slot = *v;
+        }
+        // A scaled, slightly perturbed 9D output still projects to it.
+        for v in rt.iter_mut().take(9) {
+            *v *= 1.7;
+        }
+        let pose = decode_pose(&rt, &roi, &cam, 1.2).expect("decodes");
+        assert!(rotation::angle_between(&pose.rotation, &truth.rotation) < 1e-5);
+        for (a, b) in pose.translation.iter().zip(&truth.translation) {
+            assert!((a - b).abs() < 1e-5);
+        }
+        rt[0] = f32::NAN;
+        assert!(matches!(decode_pose(&rt, &roi, &cam, 1.2), Err(DecodeError::Rotation(_))));
+        rt[11] = -1.0;
+        assert_eq!(decode_pose(&rt, &roi, &cam, 1.2), Err(DecodeError::Translation));
     }
 
     #[test]

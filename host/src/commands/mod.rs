@@ -2,6 +2,7 @@
 //! structs (clap) and what each runs. `main.rs` only dispatches.
 
 pub mod eval;
+pub mod implicit;
 pub mod parity;
 pub mod quantize;
 pub mod results;

@@ -11,8 +11,10 @@ use crate::train::{self, TrainOptions, data::Dataset};
 /// Options of `orbpose train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
-    /// `fusion` (self-supervised) or `pose` (needs `--fusion`, unless
-    /// `--input` is visible or infrared).
+    /// `fusion` (self-supervised), `pose` (needs `--fusion`, unless
+    /// `--input` is visible or infrared) or `implicit-pose` (the
+    /// implicit-pose family's pose network on crops of a folder rendered
+    /// with `--ground-truth`; `--fusion` as for `pose`).
     #[arg(long)]
     pub stage: String,
     /// Rendered training folder (labels.csv, visible/, infrared/); repeat
@@ -58,26 +60,13 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     let fusion_stage = match a.stage.as_str() {
         "fusion" => true,
         "pose" => false,
-        other => return Err(format!("unknown stage `{other}` (fusion or pose)")),
+        "implicit-pose" => return run_implicit(a),
+        other => return Err(format!("unknown stage `{other}` (fusion, pose or implicit-pose)")),
     };
     let name = a.model.as_deref().unwrap_or(if fusion_stage { "vipe-fusion" } else { "vipe-pose" });
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
     let data = Dataset::load_all(&a.data, GRID_WIDTH, GRID_HEIGHT, a.limit)?;
-    if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
-    }
-    let opts = TrainOptions {
-        epochs: a.epochs,
-        batch: a.batch,
-        lr: a.lr.unwrap_or(if fusion_stage { 1e-3 } else { 1e-4 }),
-        decay: 0.8,
-        decay_every: 7,
-        seed: a.seed,
-        resume: a.resume,
-        checkpoint: a.out.clone(),
-        progress: true,
-        position_weight: a.position_weight,
-    };
+    let opts = options(a, if fusion_stage { 1e-3 } else { 1e-4 })?;
     let folders: Vec<String> = a.data.iter().map(|d| d.display().to_string()).collect();
     eprintln!("{name}: {} pairs from {}", data.samples.len(), folders.join(" + "));
     let report = if fusion_stage {
@@ -93,6 +82,30 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
         };
         train::train_pose(arch, &data, &inputs, &opts)?.1
     };
+    print_report(name, &report, a);
+    Ok(())
+}
+
+/// The common options; creates the checkpoint's folder.
+fn options(a: &TrainArgs, default_lr: f64) -> Result<TrainOptions, String> {
+    if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
+    }
+    Ok(TrainOptions {
+        epochs: a.epochs,
+        batch: a.batch,
+        lr: a.lr.unwrap_or(default_lr),
+        decay: 0.8,
+        decay_every: 7,
+        seed: a.seed,
+        resume: a.resume,
+        checkpoint: a.out.clone(),
+        progress: true,
+        position_weight: a.position_weight,
+    })
+}
+
+fn print_report(name: &str, report: &train::TrainReport, a: &TrainArgs) {
     println!(
         "{name}: {} epochs, last loss {:.5}, {:.0} s; checkpoint {}",
         report.epochs,
@@ -100,5 +113,28 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
         report.seconds,
         a.out.display()
     );
+}
+
+/// `--stage implicit-pose`.
+fn run_implicit(a: &TrainArgs) -> Result<(), String> {
+    use crate::implicit::{data::GtSet, train as implicit_train};
+    let name = a.model.as_deref().unwrap_or("implicit-pose");
+    let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
+    let [dir] = &a.data[..] else {
+        return Err("the implicit-pose stage trains on one --data folder".into());
+    };
+    let set = GtSet::load(dir, a.limit)?;
+    let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
+    let opts = options(a, 1e-3)?;
+    let cfg = implicit_train::PoseTrainConfig::DEFAULT;
+    eprintln!(
+        "{name}: {} instances ({} trainable) in {} pairs from {}",
+        set.instances.len(),
+        implicit_train::trainable(&set, cfg.min_visible).len(),
+        set.pairs.len(),
+        dir.display()
+    );
+    let report = implicit_train::train_pose(arch, &set, &images, &opts, &cfg)?.1;
+    print_report(name, &report, a);
     Ok(())
 }

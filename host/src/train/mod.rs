@@ -79,12 +79,12 @@ pub struct TrainReport {
 
 type Result<T> = std::result::Result<T, String>;
 
-fn c<T>(r: candle_core::Result<T>) -> Result<T> {
+pub(crate) fn c<T>(r: candle_core::Result<T>) -> Result<T> {
     r.map_err(|e| e.to_string())
 }
 
 /// `(pixel − 128) / 255` as NCHW.
-fn centred(pixels: &[u8], n: usize, h: usize, w: usize, ch: usize, device: &Device) -> Result<Tensor> {
+pub(crate) fn centred(pixels: &[u8], n: usize, h: usize, w: usize, ch: usize, device: &Device) -> Result<Tensor> {
     c(crate::parity::images_to_nchw(pixels, n, h, w, ch, device))
 }
 
@@ -145,7 +145,7 @@ fn write_sidecar(opts: &TrainOptions, stage: &str, losses: &[f64], extra: serde_
 }
 
 /// The network to train: resumed from the checkpoint, or freshly seeded.
-fn start(arch: &Arch, opts: &TrainOptions, device: &Device) -> Result<(FloatNet, VarMap, Vec<f64>)> {
+pub(crate) fn start(arch: &Arch, opts: &TrainOptions, device: &Device) -> Result<(FloatNet, VarMap, Vec<f64>)> {
     if opts.resume && opts.checkpoint.is_file() {
         let (net, varmap) = c(FloatNet::load(arch, &opts.checkpoint, device))?;
         let losses = read_sidecar(&opts.checkpoint).map(|s| s.losses).unwrap_or_default();
@@ -180,7 +180,7 @@ fn bar(opts: &TrainOptions, steps: u64, stage: &str, epoch: usize) -> ProgressBa
 
 /// Runs `step(batch indices) -> loss` over epochs with Adam, decay,
 /// checkpoints after each epoch.
-fn run_epochs(
+pub(crate) fn run_epochs(
     stage: &str,
     n: usize,
     opts: &TrainOptions,

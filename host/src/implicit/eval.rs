@@ -1,0 +1,295 @@
+//! Evaluation of the implicit-pose network: ADD(-S) at 0.1·d per object
+//! (BOP's definitions, [`crate::eval::add`]), for the network's own pose
+//! (DP-PnP or the plain head, decoded by
+//! [`orbpose_core::model::implicit::decode_pose`]) and for the classical
+//! baseline on its correspondences: RANSAC EPnP with Gauss–Newton
+//! refinement ([`orbpose_core::pnp::ransac`]) on the cells the mask head
+//! marks, each cell's centre against its XYZ estimate.
+//!
+//! The crops come from the ground-truth visible boxes (GDR-Net's zoom of
+//! 1.5, no jitter): this scores the pose network alone; the detector's
+//! boxes replace them once it is trained.
+
+use orbpose_core::model::implicit::{MASK_OUTPUT, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
+use orbpose_core::model::{Arch, ValidatedModel};
+use orbpose_core::pnp::{self, Correspondence, RansacConfig};
+use orbpose_core::pose::{Camera, RigidPose};
+use orbpose_core::roi::Roi;
+use serde_json::{Value, json};
+
+use super::data::{GtSet, RoiSample, ZOOM_SCALE, roi_sample};
+use super::train::{PoseOutputs, canonical_angle, float_outputs, roi_input, trainable};
+use crate::eval::add::{self, AddScore};
+use crate::float::FloatNet;
+use crate::parity::{self, AlignedBlob};
+
+type Result<T> = std::result::Result<T, String>;
+
+/// What runs the pose network on one crop.
+pub enum Predictor<'a> {
+    /// The float model.
+    Float(&'a FloatNet),
+    /// The int8 core on a blob.
+    Int8 {
+        /// The description.
+        arch: &'a Arch,
+        /// The blob, aligned.
+        blob: &'a AlignedBlob,
+    },
+}
+
+impl Predictor<'_> {
+    fn arch(&self) -> &Arch {
+        match self {
+            Self::Float(net) => net.arch(),
+            Self::Int8 { arch, .. } => arch,
+        }
+    }
+
+    /// Outputs on each of `n` crops (NHWC bytes).
+    fn run(&self, inputs: &[u8], n: usize) -> Result<Vec<PoseOutputs>> {
+        match self {
+            Self::Float(net) => float_outputs(net, inputs, n),
+            Self::Int8 { arch, blob } => {
+                let mut arena = vec![0i8; orbpose_core::model::Plan::new(arch).arena_len()];
+                let model =
+                    ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("blob refused: {e}"))?;
+                let item = inputs.len() / n.max(1);
+                inputs
+                    .chunks_exact(item)
+                    .map(|x| {
+                        model.run_on(&mut arena, &parity::images_to_int8(x)).map_err(|e| e.to_string())?;
+                        let out = |o: usize| -> Result<Vec<f32>> {
+                            let q = model.output(&arena, o).map_err(|e| e.to_string())?;
+                            Ok(parity::dequantize(q, model.output_quant(o)))
+                        };
+                        Ok(PoseOutputs {
+                            mask: out(MASK_OUTPUT)?,
+                            srm: out(SRM_OUTPUT)?,
+                            xyz: out(XYZ_OUTPUT)?,
+                            rt: out(RT_OUTPUT)?.try_into().map_err(|_| "RT head is not 12 wide")?,
+                        })
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// One instance's result.
+#[derive(Debug, Clone)]
+pub struct InstanceResult {
+    /// Index in the set's instances.
+    pub instance: usize,
+    /// The truth (canonical for symmetric objects: ADD-S ignores it).
+    pub truth: RigidPose,
+    /// The network's pose, if it decoded.
+    pub network: Option<RigidPose>,
+    /// EPnP + RANSAC + refinement on the predicted correspondences, if it
+    /// found a pose.
+    pub epnp: Option<RigidPose>,
+    /// Cells the mask head marks (the EPnP correspondences).
+    pub correspondences: usize,
+}
+
+/// The correspondences of one crop: the centres of the cells the mask
+/// marks (logit > 0) against their XYZ estimates in metres.
+fn correspondences(out: &PoseOutputs, roi: &Roi, cells: usize, half_extent: [f32; 3]) -> Vec<Correspondence> {
+    out.mask
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| **m > 0.0)
+        .map(|(k, _)| {
+            let (x, y) = roi.cell_centre(k / cells, k % cells, cells);
+            let v = &out.xyz[3 * k..3 * k + 3];
+            Correspondence {
+                object: [v[0] * half_extent[0], v[1] * half_extent[1], v[2] * half_extent[2]],
+                pixel: [x, y],
+            }
+        })
+        .collect()
+}
+
+fn core_camera(set: &GtSet) -> Camera {
+    let c = set.camera;
+    Camera { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, width: c.width as u32, height: c.height as u32 }
+}
+
+/// Runs `predictor` on every instance at least `min_visible` visible, with
+/// `images` the pairs' RGB inputs (fused, or visible).
+pub fn evaluate(
+    set: &GtSet,
+    images: &[Vec<u8>],
+    predictor: &Predictor<'_>,
+    min_visible: f32,
+) -> Result<Vec<InstanceResult>> {
+    let arch = predictor.arch();
+    let input = arch.shape(arch.input());
+    let cells = arch.shape(arch.outputs()[MASK_OUTPUT]).h;
+    let objects = input.c - 3;
+    evaluate_with(set, images, input.h, cells, min_visible, |_, sample, object| {
+        predictor.run(&roi_input(&sample.image, object, objects), 1)?.pop().ok_or_else(|| "no output".into())
+    })
+}
+
+/// [`evaluate`] with any `predict(instance, crop, object class)` that gives
+/// the outputs of a network of `size`-pixel crops and `cells`-cell maps.
+pub fn evaluate_with(
+    set: &GtSet,
+    images: &[Vec<u8>],
+    size: usize,
+    cells: usize,
+    min_visible: f32,
+    mut predict: impl FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>,
+) -> Result<Vec<InstanceResult>> {
+    let camera = core_camera(set);
+    let mut results = Vec::new();
+    for i in trainable(set, min_visible) {
+        let inst = &set.instances[i];
+        let model = &set.objects[inst.object];
+        let [x0, y0, x1, y1] = inst.visible_box.ok_or("instance without a box")?;
+        let roi = Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(|e| e.to_string())?;
+        let sample = roi_sample(set, i, roi, &images[inst.pair], size)?;
+        let out = predict(i, &sample, inst.object)?;
+        let network = decode_pose(&out.rt, &roi, &camera, model.diameter_m).ok();
+        let points = correspondences(&out, &roi, cells, model.half_extent);
+        let mut inliers = vec![false; points.len()];
+        let epnp = pnp::ransac(&points, &camera, &RansacConfig::DEFAULT, &mut inliers).ok().map(|s| s.pose);
+        let mut truth = RigidPose { rotation: inst.rotation, translation: inst.translation };
+        if model.symmetric {
+            let t = canonical_angle(&inst.rotation, inst.translation);
+            let (s, c) = t.sin_cos();
+            let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+            truth.rotation = std::array::from_fn(|r| {
+                std::array::from_fn(|cc| (0..3).map(|k| inst.rotation[r][k] * rz[k][cc]).sum())
+            });
+        }
+        results.push(InstanceResult { instance: i, truth, network, epnp, correspondences: points.len() });
+    }
+    Ok(results)
+}
+
+/// ADD(-S) per object and overall for one estimate (`pick`), as JSON;
+/// a failed estimate counts as wrong.
+fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult) -> Option<RigidPose>) -> Value {
+    let mut per_object = Vec::new();
+    let (mut correct, mut total) = (0.0, 0usize);
+    for (k, model) in set.objects.iter().enumerate() {
+        let mine: Vec<&InstanceResult> = results.iter().filter(|r| set.instances[r.instance].object == k).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let poses: Vec<(RigidPose, RigidPose)> = mine.iter().filter_map(|r| pick(r).map(|e| (e, r.truth))).collect();
+        let failed = mine.len() - poses.len();
+        let s: Option<AddScore> = add::score(&model.points, model.symmetric, &poses);
+        let recall = s.map_or(0.0, |s| s.recall * s.poses as f64 / mine.len() as f64);
+        correct += recall * mine.len() as f64;
+        total += mine.len();
+        per_object.push(json!({
+            "object": model.name,
+            "symmetric": model.symmetric,
+            "metric": if model.symmetric { "ADD-S" } else { "ADD" },
+            "instances": mine.len(),
+            "failed": failed,
+            "recall": recall,
+            "mean_error_mm": s.map(|s| 1000.0 * s.mean_error),
+            "diameter_mm": 1000.0 * f64::from(model.diameter_m),
+        }));
+    }
+    json!({ "recall": if total > 0 { correct / total as f64 } else { 0.0 }, "instances": total, "per_object": per_object })
+}
+
+/// The report of [`evaluate`]'s results: the network's pose and EPnP's,
+/// all instances and the occluded ones (under 80 % visible).
+#[must_use]
+pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value {
+    let occluded: Vec<InstanceResult> =
+        results.iter().filter(|r| set.instances[r.instance].visible_fraction < 0.8).cloned().collect();
+    json!({
+        "instances": results.len(),
+        "precision": precision,
+        "rois": "ground-truth visible boxes, zoom 1.5",
+        "threshold": "0.1 diameter",
+        "network": scores(set, results, |r| r.network),
+        "epnp": scores(set, results, |r| r.epnp),
+        "occluded": {
+            "instances": occluded.len(),
+            "network": scores(set, &occluded, |r| r.network),
+            "epnp": scores(set, &occluded, |r| r.epnp),
+        },
+        "mean_correspondences": results.iter().map(|r| r.correspondences as f64).sum::<f64>() / results.len().max(1) as f64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use orbpose_core::model::implicit::{ROI, site};
+    use orbpose_core::pose::allocentric;
+
+    use super::*;
+    use crate::render::{
+        Condition, DatasetSpec, OutputOptions, RenderSettings, Renderer, Split, catalogue, write_dataset,
+    };
+
+    /// Three multi-object scenes rendered at 640×512 and stored at 160×128
+    /// (the network grid), loaded, with their visible images as inputs.
+    fn rendered_set() -> (GtSet, Vec<Vec<u8>>) {
+        let dir = std::env::temp_dir().join(format!("orbpose-implicit-eval-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let settings = RenderSettings { supersample: 1, ..Default::default() };
+        let renderer = Renderer::with_objects(catalogue(16).unwrap(), settings).unwrap();
+        let spec = DatasetSpec { seed: 5, split: Split::Test, condition: Condition::Normal, count: 3 };
+        write_dataset(&renderer, &spec, &dir, &OutputOptions { downscale: 4, ..OutputOptions::default() }).unwrap();
+        let set = GtSet::load(&dir, None).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        let images = set.images.samples.iter().map(|s| s.visible.clone()).collect();
+        (set, images)
+    }
+
+    /// What a perfect network would output: the targets themselves, and
+    /// the true allocentric rotation and SITE.
+    fn oracle(set: &GtSet, i: usize, sample: &RoiSample) -> PoseOutputs {
+        let inst = &set.instances[i];
+        let camera = core_camera(set);
+        let allo = allocentric(&inst.rotation, inst.translation);
+        let s = site(inst.translation, &sample.roi, &camera, set.objects[inst.object].diameter_m).expect("in front");
+        let mut rt = [0f32; 12];
+        for (slot, v) in rt.iter_mut().zip(allo.iter().flatten().chain(&s)) {
+            *slot = *v;
+        }
+        PoseOutputs {
+            mask: sample.mask.iter().map(|&m| if m > 0.5 { 10.0 } else { -10.0 }).collect(),
+            srm: Vec::new(),
+            xyz: sample.xyz.iter().flat_map(|v| v.iter().copied()).collect(),
+            rt,
+        }
+    }
+
+    /// The decode, the correspondences, EPnP and the scoring agree with the
+    /// renderer: perfect outputs score ADD(-S) 100 % both ways.
+    #[test]
+    fn perfect_outputs_score_every_instance_correct() {
+        let (set, images) = rendered_set();
+        let results = evaluate_with(&set, &images, ROI, ROI / 2, 0.3, |i, s, _| Ok(oracle(&set, i, s))).unwrap();
+        assert!(results.len() >= 4, "{} instances", results.len());
+        let r = report(&set, &results, "oracle");
+        assert_eq!(r["network"]["recall"].as_f64(), Some(1.0), "{r:#}");
+        // The targets are the pixels containing the cell centres, up to half
+        // a pixel off the cell centre EPnP pairs them with: on the thin panel
+        // (20 mm) seen small, that is enough to miss one of three by its
+        // depth. Broken geometry scores near 0.
+        let epnp = r["epnp"]["recall"].as_f64().unwrap();
+        assert!(epnp >= 8.0 / 9.0 - 1e-9, "EPnP recall {epnp}: {r:#}");
+        // And a wrong rotation is caught.
+        let flipped = evaluate_with(&set, &images, ROI, ROI / 2, 0.3, |i, s, _| {
+            let mut o = oracle(&set, i, s);
+            for v in o.rt.iter_mut().take(6) {
+                *v = -*v;
+            }
+            Ok(o)
+        })
+        .unwrap();
+        let r = report(&set, &flipped, "flipped");
+        assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
+    }
+}
