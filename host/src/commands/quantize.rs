@@ -57,6 +57,9 @@ pub fn calibration_pixels(
     input: Input,
     fusion: Option<&FloatNet>,
 ) -> Result<Vec<u8>, String> {
+    if arch.name().starts_with("implicit-pose") {
+        return implicit_crops(arch, dir, n, input, fusion);
+    }
     let data = Dataset::load(dir, GRID_WIDTH, GRID_HEIGHT, Some(n))?;
     let channels = arch.shape(arch.input()).c;
     Ok(match channels {
@@ -73,6 +76,38 @@ pub fn calibration_pixels(
         },
         c => return Err(format!("no calibration images for a {c}-channel input")),
     })
+}
+
+/// The implicit-pose network's inputs: crops around the visible boxes of
+/// the first `n` instances (at least 10 % visible) of a folder rendered
+/// with `--ground-truth`, zoom 1.5, with their class planes.
+fn implicit_crops(
+    arch: &Arch,
+    dir: &Path,
+    n: usize,
+    input: Input,
+    fusion: Option<&FloatNet>,
+) -> Result<Vec<u8>, String> {
+    use crate::implicit::data::{GtSet, ZOOM_SCALE, roi_sample};
+    use crate::implicit::train::{roi_input, trainable};
+    let set = GtSet::load(dir, None)?;
+    let images: Vec<Vec<u8>> = match (input, fusion) {
+        (Input::Fused, Some(net)) => train::fused_images(net, &set.images)?,
+        (Input::Fused, None) => return Err("a pose network on fused input needs --fusion CHECKPOINT".into()),
+        (single, _) => {
+            set.images.samples.iter().filter_map(|s| single.single_sensor_image(&s.visible, &s.infrared)).collect()
+        }
+    };
+    let s = arch.shape(arch.input());
+    let mut out = Vec::new();
+    for i in trainable(&set, 0.1).into_iter().take(n) {
+        let inst = &set.instances[i];
+        let [x0, y0, x1, y1] = inst.visible_box.ok_or("instance without a box")?;
+        let roi = orbpose_core::roi::Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(|e| e.to_string())?;
+        let sample = roi_sample(&set, i, roi, &images[inst.pair], s.h)?;
+        out.extend(roi_input(&sample.image, inst.object, s.c - 3));
+    }
+    Ok(out)
 }
 
 /// Runs `orbpose quantize`.
