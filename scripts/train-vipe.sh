@@ -14,10 +14,13 @@
 #                        (default 2: the shipped weights)
 #   POSITION_WEIGHT      weight of XY and Z in the pose loss of those epochs
 #                        (default 100)
+#   DARK_EPOCHS          further pose epochs on the 14,900 pairs plus 3,000
+#                        dark-scene pairs (default 2: the shipped weights)
 #
 # Every stage checkpoints after each epoch and is resumed when the script is
 # run again, so it can be stopped at any time. Seeds: training split seed 1,
-# test split seed 2 (never used in training), weights and shuffling seed 1.
+# test split seed 2 (never used in training), dark-scene training pairs
+# seed 5, weights and shuffling seed 1.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -28,6 +31,7 @@ pose_epochs=${POSE_EPOCHS:-20}
 pose_lr=${POSE_LR:-5e-4}
 fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
+dark_epochs=${DARK_EPOCHS:-2}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
 mkdir -p "$work" weights/blobs
 
@@ -37,6 +41,10 @@ mkdir -p "$work" weights/blobs
 [ -f "$work/train15k/manifest.json" ] || "${orbpose[@]}" render --out "$work/train15k" --split train --seed 1 \
     --count 14900 --downscale 4
 [ -f "$work/test/manifest.json" ] || "${orbpose[@]}" render --out "$work/test" --split test --seed 2 --downscale 4
+# Dark scenes for training (BVPE-Dark's condition; the test's dark set is
+# seed 2 of the test split, these are seed 5 of the training split).
+[ -f "$work/dark-train/manifest.json" ] || "${orbpose[@]}" render --out "$work/dark-train" --split train \
+    --condition dark-scene --seed 5 --count 3000 --downscale 4 --quiet
 
 "${orbpose[@]}" train --stage fusion --data "$work/train" --limit "$fusion_pairs" --epochs "$fusion_epochs" \
     --out "$work/fusion.safetensors" --resume
@@ -48,6 +56,11 @@ mkdir -p "$work" weights/blobs
 "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
     --epochs $((pose_epochs + fine_epochs)) --lr "$pose_lr" --position-weight "$position_weight" \
     --out "$work/pose.safetensors" --resume
+# Then with dark scenes mixed in: the fused E_ori on the dark-scene set was
+# 2.1x the normal set's without them.
+"${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
+    --data "$work/dark-train" --epochs $((pose_epochs + fine_epochs + dark_epochs)) --lr "$pose_lr" \
+    --position-weight "$position_weight" --out "$work/pose.safetensors" --resume
 
 # The float checkpoints ship beside the blobs (the float column of the
 # evaluation, and what the blobs were quantised from).
