@@ -156,6 +156,14 @@ fn prepare(set: &GtSet, inst: &Instance, sample: RoiSample) -> Prepared {
     Prepared { rotation, translation: inst.translation, sample }
 }
 
+/// Mean binary cross-entropy of `logits` against `targets` in [0, 1], in
+/// the stable form `max(x, 0) − x·t + ln(1 + e^−|x|)` (candle's own takes
+/// the log of the sigmoid, which is −∞ once the sigmoid rounds to 0 or 1).
+pub fn bce_with_logits(logits: &Tensor, targets: &Tensor) -> candle_core::Result<Tensor> {
+    let softplus = (logits.abs()?.neg()?.exp()? + 1.0)?.log()?;
+    (logits.relu()? - (logits * targets)?)?.add(&softplus)?.mean_all()
+}
+
 /// The network input of a crop: its RGB and one constant plane per object
 /// class (255 for the crop's class, 0 for the others), NHWC bytes.
 pub fn roi_input(rgb: &[u8], object: usize, objects: usize) -> Vec<u8> {
@@ -234,7 +242,7 @@ pub fn train_pose(
         // Segmentation and keypoints, on every cell.
         let mask_t: Vec<f32> = prepared.iter().flat_map(|(_, p)| p.sample.mask.iter().copied()).collect();
         let mask_t = c(Tensor::from_vec(mask_t, (n, 1, grid.h, grid.w), &device))?;
-        let seg = c(candle_nn::loss::binary_cross_entropy_with_logit(&out(MASK_OUTPUT), &mask_t))?;
+        let seg = c(bce_with_logits(&out(MASK_OUTPUT), &mask_t))?;
         let srm_t: Vec<u32> = prepared.iter().flat_map(|(_, p)| p.sample.srm.iter().copied()).collect();
         let srm_t = c(Tensor::from_vec(srm_t, n * cells, &device))?;
         let logits = c(out(SRM_OUTPUT).permute((0, 2, 3, 1)).and_then(|t| t.reshape((n * cells, regions))))?;
@@ -285,7 +293,8 @@ pub fn train_pose(
                 .and_then(|dt| q_t.t()?.matmul(&dt.reshape((3, 1))?))
                 .and_then(|dt| dt / f64::from(d)))?;
             let diff = c(c(m.get(b))?.broadcast_sub(&allo_t).and_then(|dm| dm.matmul(&p_t.t()?)))?;
-            let err = c(diff.broadcast_add(&dt).and_then(|e| e.sqr()?.sum(0)?.sqrt()?.mean_all()))?;
+            // The epsilon keeps the square root's gradient finite at zero.
+            let err = c(diff.broadcast_add(&dt).and_then(|e| (e.sqr()?.sum(0)? + 1e-12)?.sqrt()?.mean_all()))?;
             pose_terms.push(err);
         }
         let pose = c(Tensor::stack(&pose_terms, 0).and_then(|t| t.mean_all()))?;
@@ -362,6 +371,22 @@ mod tests {
                 assert!((x - y).abs() < 1e-6);
             }
         }
+    }
+
+    #[test]
+    fn bce_is_finite_for_saturated_logits_and_matches_the_definition() {
+        let d = Device::Cpu;
+        let x = Tensor::new(&[-200f32, -2.0, 0.0, 3.0, 200.0], &d).unwrap();
+        let t = Tensor::new(&[0f32, 1.0, 0.5, 0.0, 1.0], &d).unwrap();
+        let got = bce_with_logits(&x, &t).unwrap().to_scalar::<f32>().unwrap();
+        let sig = |v: f64| 1.0 / (1.0 + (-v).exp());
+        // The three unsaturated terms by the definition; the saturated ones
+        // are right (loss 0 in the limit).
+        let terms: f64 = [(-2.0f64, 1.0f64), (0.0, 0.5), (3.0, 0.0)]
+            .iter()
+            .map(|&(v, t)| -(t * sig(v).ln() + (1.0 - t) * (1.0 - sig(v)).ln()))
+            .sum();
+        assert!((f64::from(got) - terms / 5.0).abs() < 1e-6, "{got} vs {}", terms / 5.0);
     }
 
     #[test]

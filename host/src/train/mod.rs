@@ -201,8 +201,15 @@ pub(crate) fn run_epochs(
         let mut total = 0.0;
         for (k, batch) in batches.iter().enumerate() {
             let loss = step(batch)?;
+            let value = f64::from(c(loss.to_scalar::<f32>())?);
+            if !value.is_finite() {
+                return Err(format!(
+                    "{stage} epoch {}, step {k}: the loss is {value}; the checkpoint keeps the last epoch",
+                    epoch + 1
+                ));
+            }
             c(optimizer.backward_step(&loss))?;
-            total += f64::from(c(loss.to_scalar::<f32>())?);
+            total += value;
             pb.set_message(format!("{:.4}", total / (k + 1) as f64));
             pb.inc(1);
         }
