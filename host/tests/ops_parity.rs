@@ -24,14 +24,19 @@ const MIN_OP_SQNR_DB: f64 = 25.0;
 /// requantised steps inside, loses the most.
 const MAX_OP_LOSS_DB: f64 = 6.0;
 
-/// Runs `arch` both ways on synthetic images and returns each layer's SQNR.
-fn layer_sqnr(arch: &Arch, seed: u64) -> Vec<f64> {
+/// `arch` with seeded weights, run both ways on synthetic images.
+fn compare_seeded(arch: &Arch, seed: u64) -> parity::Comparison {
     let opts = SeededExport { seed, images: 8, ..SeededExport::default() };
     let (net, blob) = export_seeded(arch, &opts).expect("export");
     let blob = AlignedBlob::new(&blob);
     let s = arch.shape(arch.input());
     let pixels = parity::synthetic_images(TEST_IMAGES, s.h, s.w, s.c, seed + 100);
-    let cmp = parity::compare(&net, blob.bytes(), &pixels, TEST_IMAGES).expect("compare");
+    parity::compare(&net, blob.bytes(), &pixels, TEST_IMAGES).expect("compare")
+}
+
+/// Runs `arch` both ways on synthetic images and returns each layer's SQNR.
+fn layer_sqnr(arch: &Arch, seed: u64) -> Vec<f64> {
+    let cmp = compare_seeded(arch, seed);
     let sqnr: Vec<f64> = (0..arch.layer_count()).map(|i| cmp.layer_sqnr_db(i)).collect();
     for (i, l) in arch.layers().iter().enumerate() {
         println!("{} layer {i} {:?} -> {:?}: SQNR {:.1} dB", arch.name(), l.op, arch.shape(l.output), sqnr[i]);
@@ -126,12 +131,7 @@ fn implicit_pose_networks_int8_match_float() {
     const MIN_OUTPUT_SQNR_DB: f64 = 10.0;
     const MIN_SRM_AGREEMENT: f64 = 0.8;
     for (arch, seed) in [(&POSE, 41), (&POSE_BILINEAR, 42), (&POSE_PLAIN_RT, 43), (&DETECTOR, 44)] {
-        let opts = SeededExport { seed, images: 8, ..SeededExport::default() };
-        let (net, blob) = export_seeded(arch, &opts).expect("export");
-        let blob = AlignedBlob::new(&blob);
-        let s = arch.shape(arch.input());
-        let pixels = parity::synthetic_images(TEST_IMAGES, s.h, s.w, s.c, seed + 100);
-        let cmp = parity::compare(&net, blob.bytes(), &pixels, TEST_IMAGES).expect("compare");
+        let cmp = compare_seeded(arch, seed);
         println!("{} ({} layers):", arch.name(), arch.layer_count());
         for (i, l) in arch.layers().iter().enumerate() {
             println!("  layer {i:2} {:?} -> {:?}: SQNR {:.1} dB", l.op, arch.shape(l.output), cmp.layer_sqnr_db(i));

@@ -4,11 +4,11 @@
 
 use std::path::PathBuf;
 
-use crate::eval::pipeline::{Input, PoseInputArgs, load_float};
+use crate::eval::pipeline::{PoseInputArgs, load_float};
 use crate::implicit::data::GtSet;
 use crate::implicit::eval::{Predictor, evaluate, report};
+use crate::inspect;
 use crate::parity::AlignedBlob;
-use crate::{inspect, train};
 
 /// Options of `orbpose eval-implicit`.
 #[derive(Debug, Clone, clap::Args)]
@@ -41,16 +41,7 @@ pub struct ImplicitEvalArgs {
 
 /// The pairs' RGB inputs: fused by `--fusion`, or one sensor's image.
 pub fn inputs(set: &GtSet, pose_input: &PoseInputArgs) -> Result<Vec<Vec<u8>>, String> {
-    match (&pose_input.fusion, pose_input.input) {
-        (_, Input::Visible | Input::Infrared) => Ok(set
-            .images
-            .samples
-            .iter()
-            .filter_map(|s| pose_input.input.single_sensor_image(&s.visible, &s.infrared))
-            .collect()),
-        (Some(path), Input::Fused) => train::fused_images(&load_float(&pose_input.fusion_model, path)?, &set.images),
-        (None, Input::Fused) => Err("the fused input needs --fusion CHECKPOINT (or --input visible|infrared)".into()),
-    }
+    pose_input.input.images(&set.images, pose_input.fusion_net()?.as_ref())
 }
 
 /// Runs `orbpose eval-implicit`.

@@ -11,7 +11,7 @@ use crate::eval::pipeline::{Input, PoseInputArgs};
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::quantize::{Calibration, IMAGE_INPUT, RangeMethod, SeededExport, export, export_seeded};
-use crate::train::{self, data::Dataset};
+use crate::train::data::Dataset;
 
 /// Options of `orbpose quantize`.
 #[derive(Debug, Clone, clap::Args)]
@@ -64,16 +64,7 @@ pub fn calibration_pixels(
     let channels = arch.shape(arch.input()).c;
     Ok(match channels {
         2 => data.samples.iter().flat_map(crate::train::data::Sample::fusion_input).collect(),
-        3 => match (input, fusion) {
-            (Input::Fused, Some(net)) => train::fused_images(net, &data)?.concat(),
-            (Input::Fused, None) => return Err("a pose network on fused input needs --fusion CHECKPOINT".into()),
-            (single, _) => data
-                .samples
-                .iter()
-                .filter_map(|s| single.single_sensor_image(&s.visible, &s.infrared))
-                .flatten()
-                .collect(),
-        },
+        3 => input.images(&data, fusion)?.concat(),
         c => return Err(format!("no calibration images for a {c}-channel input")),
     })
 }
@@ -91,13 +82,7 @@ fn implicit_crops(
     use crate::implicit::data::{GtSet, ZOOM_SCALE, roi_sample};
     use crate::implicit::train::{roi_input, trainable};
     let set = GtSet::load(dir, None)?;
-    let images: Vec<Vec<u8>> = match (input, fusion) {
-        (Input::Fused, Some(net)) => train::fused_images(net, &set.images)?,
-        (Input::Fused, None) => return Err("a pose network on fused input needs --fusion CHECKPOINT".into()),
-        (single, _) => {
-            set.images.samples.iter().filter_map(|s| single.single_sensor_image(&s.visible, &s.infrared)).collect()
-        }
-    };
+    let images = input.images(&set.images, fusion)?;
     let s = arch.shape(arch.input());
     let mut out = Vec::new();
     for i in trainable(&set, 0.1).into_iter().take(n) {

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 
-use crate::eval::pipeline::{Input, PoseInputArgs, load_float};
+use crate::eval::pipeline::PoseInputArgs;
 use crate::inspect;
 use crate::train::{self, TrainOptions, data::Dataset};
 
@@ -72,14 +72,7 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     let report = if fusion_stage {
         train::train_fusion(arch, &data, &opts)?.1
     } else {
-        let single = |s: &train::data::Sample| a.pose_input.input.single_sensor_image(&s.visible, &s.infrared);
-        let inputs = match (&a.pose_input.fusion, a.pose_input.input) {
-            (_, Input::Visible | Input::Infrared) => data.samples.iter().filter_map(single).collect(),
-            (Some(path), Input::Fused) => train::fused_images(&load_float(&a.pose_input.fusion_model, path)?, &data)?,
-            (None, Input::Fused) => {
-                return Err("the pose stage needs --fusion CHECKPOINT (or --input visible|infrared)".into());
-            }
-        };
+        let inputs = a.pose_input.input.images(&data, a.pose_input.fusion_net()?.as_ref())?;
         train::train_pose(arch, &data, &inputs, &opts)?.1
     };
     print_report(name, &report, a);

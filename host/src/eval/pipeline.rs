@@ -61,6 +61,20 @@ impl Input {
             Self::Infrared => Some(infrared.iter().flat_map(|&p| [p, p, p]).collect()),
         }
     }
+
+    /// The RGB image a pose network sees for each pair of `data`: fused by
+    /// `fusion` (needed for [`Self::Fused`]), or one sensor's image.
+    pub fn images(self, data: &train::data::Dataset, fusion: Option<&FloatNet>) -> Result<Vec<Vec<u8>>, String> {
+        match (self, fusion) {
+            (Self::Fused, Some(net)) => train::fused_images(net, data),
+            (Self::Fused, None) => {
+                Err("the fused input needs --fusion CHECKPOINT (or --input visible|infrared)".into())
+            }
+            (single, _) => {
+                Ok(data.samples.iter().filter_map(|s| single.single_sensor_image(&s.visible, &s.infrared)).collect())
+            }
+        }
+    }
 }
 
 /// Arithmetic of the networks.
