@@ -65,7 +65,12 @@ pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
         println!("{r:#}");
         return Ok(());
     }
-    println!("{} instances ({precision}; ROIs from the ground-truth boxes), ADD(-S) at 0.1 d:", r["instances"]);
+    println!(
+        "{} instances ({precision}; ROIs from the ground-truth boxes): mask IoU {:.3}, XYZ error {:.1} mm; ADD(-S) at 0.1 d:",
+        r["instances"],
+        r["mean_mask_iou"].as_f64().unwrap_or(f64::NAN),
+        r["mean_xyz_error_mm"].as_f64().unwrap_or(f64::NAN)
+    );
     for (label, key) in [("network", "network"), ("EPnP + RANSAC", "epnp")] {
         println!(
             "  {label}: {:.1} % (occluded: {:.1} % of {})",

@@ -53,6 +53,33 @@ pub struct TrainArgs {
     /// against 10× the orientation cross-entropy; the paper's loss is 1.
     #[arg(long, default_value_t = 1.0)]
     pub position_weight: f64,
+    /// Implicit-pose stage: the loss weights λ2..λ5 (segmentation, XYZ,
+    /// surface regions, point matching), comma-separated; the paper's best
+    /// is 1,0.05,0.05,0.05.
+    #[arg(long, default_value = "1,0.05,0.05,0.05")]
+    pub loss_weights: String,
+}
+
+/// `--loss-weights` as the pose network's weights (λ1, the detector's box
+/// loss, stays the paper's).
+fn loss_weights(text: &str) -> Result<crate::implicit::train::LossWeights, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|e| format!("--loss-weights `{t}`: {e}")))
+        .collect::<Result<_, _>>()?;
+    let [segmentation, implicit, keypoints, pose] = v[..] else {
+        return Err(format!("--loss-weights needs four values, got {}", v.len()));
+    };
+    if v.iter().any(|w| !w.is_finite() || *w < 0.0) {
+        return Err("--loss-weights must be finite and non-negative".into());
+    }
+    Ok(crate::implicit::train::LossWeights {
+        segmentation,
+        implicit,
+        keypoints,
+        pose,
+        ..crate::implicit::train::LossWeights::PAPER
+    })
 }
 
 /// Runs `orbpose train`.
@@ -119,7 +146,10 @@ fn run_implicit(a: &TrainArgs) -> Result<(), String> {
     let set = GtSet::load(dir, a.limit)?;
     let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
     let opts = options(a, 1e-3)?;
-    let cfg = implicit_train::PoseTrainConfig::DEFAULT;
+    let cfg = implicit_train::PoseTrainConfig {
+        weights: loss_weights(&a.loss_weights)?,
+        ..implicit_train::PoseTrainConfig::DEFAULT
+    };
     eprintln!(
         "{name}: {} instances ({} trainable) in {} pairs from {}",
         set.instances.len(),

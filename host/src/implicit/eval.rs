@@ -4,7 +4,8 @@
 //! [`orbpose_core::model::implicit::decode_pose`]) and for the classical
 //! baseline on its correspondences: RANSAC EPnP with Gauss–Newton
 //! refinement ([`orbpose_core::pnp::ransac`]) on the cells the mask head
-//! marks, each cell's centre against its XYZ estimate.
+//! marks, each cell's centre against its XYZ estimate, inliers within one
+//! cell (at least 2 px).
 //!
 //! The crops come from the ground-truth visible boxes (GDR-Net's zoom of
 //! 1.5, no jitter): this scores the pose network alone; the detector's
@@ -90,6 +91,32 @@ pub struct InstanceResult {
     pub epnp: Option<RigidPose>,
     /// Cells the mask head marks (the EPnP correspondences).
     pub correspondences: usize,
+    /// Intersection over union of the marked cells and the instance's.
+    pub mask_iou: f64,
+    /// Mean distance of the XYZ estimate from the truth on the instance's
+    /// cells, metres (not canonicalised: large for the symmetric object).
+    pub xyz_error_m: f64,
+}
+
+/// Mask IoU and mean XYZ error (metres) of `out` against `sample`.
+fn map_errors(out: &PoseOutputs, sample: &RoiSample, half_extent: [f32; 3]) -> (f64, f64) {
+    let (mut inter, mut union, mut err, mut on) = (0usize, 0usize, 0f64, 0usize);
+    for (k, &t) in sample.mask.iter().enumerate() {
+        let (p, t) = (out.mask.get(k).is_some_and(|&m| m > 0.0), t > 0.5);
+        inter += usize::from(p && t);
+        union += usize::from(p || t);
+        if t {
+            let d: f64 = (0..3)
+                .map(|a| {
+                    let e = out.xyz.get(3 * k + a).copied().unwrap_or(0.0) - sample.xyz[k][a];
+                    f64::from(e * half_extent[a]).powi(2)
+                })
+                .sum();
+            err += d.sqrt();
+            on += 1;
+        }
+    }
+    (if union > 0 { inter as f64 / union as f64 } else { 1.0 }, if on > 0 { err / on as f64 } else { 0.0 })
 }
 
 /// The correspondences of one crop: the centres of the cells the mask
@@ -154,7 +181,10 @@ pub fn evaluate_with(
         let network = decode_pose(&out.rt, &roi, &camera, model.diameter_m).ok();
         let points = correspondences(&out, &roi, cells, model.half_extent);
         let mut inliers = vec![false; points.len()];
-        let epnp = pnp::ransac(&points, &camera, &RansacConfig::DEFAULT, &mut inliers).ok().map(|s| s.pose);
+        // Inliers within one output cell (at least 2 px): the correspondences'
+        // own resolution.
+        let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
+        let epnp = pnp::ransac(&points, &camera, &config, &mut inliers).ok().map(|s| s.pose);
         let mut truth = RigidPose { rotation: inst.rotation, translation: inst.translation };
         if model.symmetric {
             let t = canonical_angle(&inst.rotation, inst.translation);
@@ -164,7 +194,16 @@ pub fn evaluate_with(
                 std::array::from_fn(|cc| (0..3).map(|k| inst.rotation[r][k] * rz[k][cc]).sum())
             });
         }
-        results.push(InstanceResult { instance: i, truth, network, epnp, correspondences: points.len() });
+        let (mask_iou, xyz_error_m) = map_errors(&out, &sample, model.half_extent);
+        results.push(InstanceResult {
+            instance: i,
+            truth,
+            network,
+            epnp,
+            correspondences: points.len(),
+            mask_iou,
+            xyz_error_m,
+        });
     }
     Ok(results)
 }
@@ -203,6 +242,7 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
 /// all instances and the occluded ones (under 80 % visible).
 #[must_use]
 pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value {
+    let mean = |f: fn(&InstanceResult) -> f64| results.iter().map(f).sum::<f64>() / results.len().max(1) as f64;
     let occluded: Vec<InstanceResult> =
         results.iter().filter(|r| set.instances[r.instance].visible_fraction < 0.8).cloned().collect();
     json!({
@@ -217,7 +257,9 @@ pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value
             "network": scores(set, &occluded, |r| r.network),
             "epnp": scores(set, &occluded, |r| r.epnp),
         },
-        "mean_correspondences": results.iter().map(|r| r.correspondences as f64).sum::<f64>() / results.len().max(1) as f64,
+        "mean_correspondences": mean(|r| r.correspondences as f64),
+        "mean_mask_iou": mean(|r| r.mask_iou),
+        "mean_xyz_error_mm": mean(|r| 1000.0 * r.xyz_error_m),
     })
 }
 
@@ -274,6 +316,8 @@ mod tests {
         assert!(results.len() >= 4, "{} instances", results.len());
         let r = report(&set, &results, "oracle");
         assert_eq!(r["network"]["recall"].as_f64(), Some(1.0), "{r:#}");
+        assert_eq!(r["mean_mask_iou"].as_f64(), Some(1.0));
+        assert!(r["mean_xyz_error_mm"].as_f64().unwrap() < 1e-3, "{r:#}");
         // The targets are the pixels containing the cell centres, up to half
         // a pixel off the cell centre EPnP pairs them with: on the thin panel
         // (20 mm) seen small, that is enough to miss one of three by its
