@@ -76,7 +76,7 @@ def main() -> int:
         total = sum(used[n] for n in names)
         print(f"{board}: static RAM, {label}: {total} B = {total / KIB:.1f} KiB of {budget // KIB} KiB;"
               f" the stack may use {(budget - total) / KIB:.1f} KiB more within {budget // KIB} KiB"
-              " (QEMU's mps2-an500 run of the same loop peaks at about 27 KB;"
+              " (QEMU's mps2-an500 run of the same loop peaks at about 35 KB;"
               " the board reports its free stack every frame)")
         ok &= total <= budget
     if not ok:
