@@ -266,12 +266,7 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
                 let conv = multiplier(acc_scale / f64::from(conv_q.scale))?;
                 let scale =
                     multiplier(f64::from(in_q.scale) * f64::from(SIGMOID_OUTPUT.scale) / f64::from(out_q.scale))?;
-                let table = Lut::sigmoid(&LutQuant {
-                    input_scale: f64::from(conv_q.scale),
-                    input_zero_point: conv_q.zero_point,
-                    output_scale: f64::from(SIGMOID_OUTPUT.scale),
-                    output_zero_point: SIGMOID_OUTPUT.zero_point,
-                })?;
+                let table = sigmoid_table(conv_q)?;
                 entries.push(w.iter().map(|v| (v / ws).round().clamp(-127.0, 127.0) as i8 as u8).collect());
                 let bias_q = (f64::from(b) / acc_scale).round() as i32;
                 push_i32(
@@ -287,7 +282,7 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
                         0,
                     ],
                 );
-                entries.push(table.table().iter().map(|&v| v as u8).collect());
+                entries.push(table);
             }
             (Op::Add { .. }, _) => {
                 let b_q = q[usize::from(l.inputs()[1])];
@@ -348,13 +343,8 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
                 entries.extend(tables);
             }
             (Op::Sigmoid, _) => {
-                let table = Lut::sigmoid(&LutQuant {
-                    input_scale: f64::from(in_q.scale),
-                    input_zero_point: in_q.zero_point,
-                    output_scale: f64::from(out_q.scale),
-                    output_zero_point: out_q.zero_point,
-                })?;
-                entries.push(table.table().iter().map(|&v| v as u8).collect());
+                // The output is always SIGMOID_OUTPUT (tensor_quant).
+                entries.push(sigmoid_table(in_q)?);
             }
             _ => return Err(QuantizeError::Invalid(format!("layer {i}: parameters do not match the operator"))),
         }

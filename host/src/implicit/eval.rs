@@ -19,7 +19,7 @@ use orbpose_core::roi::Roi;
 use serde_json::{Value, json};
 
 use super::data::{GtSet, RoiSample, ZOOM_SCALE, roi_sample};
-use super::train::{PoseOutputs, canonical_angle, float_outputs, roi_input, trainable};
+use super::train::{PoseOutputs, canonical_rotation, float_outputs, roi_input, trainable};
 use crate::eval::add::{self, AddScore};
 use crate::float::FloatNet;
 use crate::parity::{self, AlignedBlob};
@@ -46,35 +46,21 @@ impl Predictor<'_> {
             Self::Int8 { arch, .. } => arch,
         }
     }
+}
 
-    /// Outputs on each of `n` crops (NHWC bytes).
-    fn run(&self, inputs: &[u8], n: usize) -> Result<Vec<PoseOutputs>> {
-        match self {
-            Self::Float(net) => float_outputs(net, inputs, n),
-            Self::Int8 { arch, blob } => {
-                let mut arena = vec![0i8; orbpose_core::model::Plan::new(arch).arena_len()];
-                let model =
-                    ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("blob refused: {e}"))?;
-                let item = inputs.len() / n.max(1);
-                inputs
-                    .chunks_exact(item)
-                    .map(|x| {
-                        model.run_on(&mut arena, &parity::images_to_int8(x)).map_err(|e| e.to_string())?;
-                        let out = |o: usize| -> Result<Vec<f32>> {
-                            let q = model.output(&arena, o).map_err(|e| e.to_string())?;
-                            Ok(parity::dequantize(q, model.output_quant(o)))
-                        };
-                        Ok(PoseOutputs {
-                            mask: out(MASK_OUTPUT)?,
-                            srm: out(SRM_OUTPUT)?,
-                            xyz: out(XYZ_OUTPUT)?,
-                            rt: out(RT_OUTPUT)?.try_into().map_err(|_| "RT head is not 12 wide")?,
-                        })
-                    })
-                    .collect()
-            }
-        }
-    }
+/// The int8 outputs of the crop `x` (NHWC bytes), dequantised.
+fn int8_outputs(model: &ValidatedModel<'_>, arena: &mut [i8], x: &[u8]) -> Result<PoseOutputs> {
+    model.run_on(arena, &parity::images_to_int8(x)).map_err(|e| e.to_string())?;
+    let out = |o: usize| -> Result<Vec<f32>> {
+        let q = model.output(arena, o).map_err(|e| e.to_string())?;
+        Ok(parity::dequantize(q, model.output_quant(o)))
+    };
+    Ok(PoseOutputs {
+        mask: out(MASK_OUTPUT)?,
+        srm: out(SRM_OUTPUT)?,
+        xyz: out(XYZ_OUTPUT)?,
+        rt: out(RT_OUTPUT)?.try_into().map_err(|_| "RT head is not 12 wide")?,
+    })
 }
 
 /// One instance's result.
@@ -154,9 +140,20 @@ pub fn evaluate(
     let input = arch.shape(arch.input());
     let cells = arch.shape(arch.outputs()[MASK_OUTPUT]).h;
     let objects = input.c - 3;
-    evaluate_with(set, images, input.h, cells, min_visible, |_, sample, object| {
-        predictor.run(&roi_input(&sample.image, object, objects), 1)?.pop().ok_or_else(|| "no output".into())
-    })
+    match predictor {
+        Predictor::Float(net) => evaluate_with(set, images, input.h, cells, min_visible, |_, sample, object| {
+            float_outputs(net, &roi_input(&sample.image, object, objects), 1)?.pop().ok_or_else(|| "no output".into())
+        }),
+        Predictor::Int8 { arch, blob } => {
+            // Validated once (it runs the model on a zero input), then run per crop.
+            let mut arena = vec![0i8; orbpose_core::model::Plan::new(arch).arena_len()];
+            let model =
+                ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("blob refused: {e}"))?;
+            evaluate_with(set, images, input.h, cells, min_visible, |_, sample, object| {
+                int8_outputs(&model, &mut arena, &roi_input(&sample.image, object, objects))
+            })
+        }
+    }
 }
 
 /// [`evaluate`] with any `predict(instance, crop, object class)` that gives
@@ -187,12 +184,7 @@ pub fn evaluate_with(
         let epnp = pnp::ransac(&points, &camera, &config, &mut inliers).ok().map(|s| s.pose);
         let mut truth = RigidPose { rotation: inst.rotation, translation: inst.translation };
         if model.symmetric {
-            let t = canonical_angle(&inst.rotation, inst.translation);
-            let (s, c) = t.sin_cos();
-            let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
-            truth.rotation = std::array::from_fn(|r| {
-                std::array::from_fn(|cc| (0..3).map(|k| inst.rotation[r][k] * rz[k][cc]).sum())
-            });
+            truth.rotation = canonical_rotation(&inst.rotation, inst.translation);
         }
         let (mask_iou, xyz_error_m) = map_errors(&out, &sample, model.half_extent);
         results.push(InstanceResult {

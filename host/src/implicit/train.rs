@@ -117,6 +117,13 @@ pub fn canonical_angle(rotation: &Mat3, translation: [f32; 3]) -> f32 {
     v[1].atan2(v[0])
 }
 
+/// The rotation of a symmetric object's truth made canonical about its
+/// axis (see the module docs): `R·Rz(θ)` with θ = [`canonical_angle`].
+#[must_use]
+pub fn canonical_rotation(rotation: &Mat3, translation: [f32; 3]) -> Mat3 {
+    mul(rotation, &rot_z(canonical_angle(rotation, translation)))
+}
+
 /// One instance's truth as trained: rotation and translation (egocentric,
 /// canonical for symmetric objects), and its sample with targets rotated
 /// to match.
@@ -131,9 +138,8 @@ fn prepare(set: &GtSet, inst: &Instance, sample: RoiSample) -> Prepared {
     if !model.symmetric {
         return Prepared { rotation: inst.rotation, translation: inst.translation, sample };
     }
-    let theta = canonical_angle(&inst.rotation, inst.translation);
-    let rotation = mul(&inst.rotation, &rot_z(theta));
-    let back = rot_z(-theta);
+    let rotation = canonical_rotation(&inst.rotation, inst.translation);
+    let back = rot_z(-canonical_angle(&inst.rotation, inst.translation));
     let mut sample = sample;
     let h = model.half_extent;
     for (xyz, region) in sample.xyz.iter_mut().zip(sample.srm.iter_mut()) {
