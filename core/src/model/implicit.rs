@@ -38,6 +38,7 @@
 
 use super::arch::{Arch, Fused, TensorId};
 use crate::layout::Shape;
+use crate::pnp::Correspondence;
 use crate::pose::{Camera, RigidPose, egocentric};
 use crate::roi::Roi;
 use crate::rotation::{self, RotationError};
@@ -275,6 +276,9 @@ pub enum DecodeError {
     Rotation(RotationError),
     /// The translation is not finite, or not in front of the camera.
     Translation,
+    /// The mask and XYZ maps are not `cells × cells` (and 3 channels), or
+    /// the correspondence buffer is shorter than the map.
+    Shape,
 }
 
 impl core::fmt::Display for DecodeError {
@@ -282,6 +286,7 @@ impl core::fmt::Display for DecodeError {
         match self {
             Self::Rotation(e) => write!(f, "rotation: {e}"),
             Self::Translation => f.write_str("the translation is not finite or not in front of the camera"),
+            Self::Shape => f.write_str("the maps or the correspondence buffer have the wrong size"),
         }
     }
 }
@@ -326,6 +331,62 @@ pub fn decode_pose(rt: &[f32; 12], roi: &Roi, camera: &Camera, diameter: f32) ->
     let m = rotation::from_nine(&[r0, r1, r2, r3, r4, r5, r6, r7, r8]);
     let allo = rotation::special_orthogonalize(&m).map_err(DecodeError::Rotation)?;
     Ok(RigidPose { rotation: egocentric(&allo, t), translation: t })
+}
+
+/// The mask and XYZ maps of one crop, on a `cells × cells` grid over its
+/// region of interest: `mask` one value per cell, `xyz` three (NHWC).
+#[derive(Debug, Clone, Copy)]
+pub struct Maps<'a, T> {
+    /// The mask logits.
+    pub mask: &'a [T],
+    /// The XYZ map, each axis divided by the object's half extent.
+    pub xyz: &'a [T],
+    /// Cells per side.
+    pub cells: usize,
+}
+
+/// The 2D-3D correspondences of one crop, for a classical PnP on the
+/// network's maps: the centre of every cell over `roi` whose mask logit is
+/// positive, paired with its XYZ estimate scaled back to metres by the
+/// object's `half_extent`. The mask is read through `mask_value` and the
+/// XYZ map through `xyz_value`, so the float model's outputs and the int8
+/// core's (each map with its own
+/// [`TensorQuant::dequantize`](super::TensorQuant::dequantize)) go through
+/// the same code. Writes the points to the front of `out` and returns how
+/// many.
+///
+/// # Errors
+/// [`DecodeError::Shape`] if the mask is not `cells²` long, the XYZ map
+/// not three times that, or `out` shorter than the mask.
+pub fn correspondences<T: Copy>(
+    maps: Maps<'_, T>,
+    mask_value: impl Fn(T) -> f32,
+    xyz_value: impl Fn(T) -> f32,
+    roi: &Roi,
+    half_extent: [f32; 3],
+    out: &mut [Correspondence],
+) -> Result<usize, DecodeError> {
+    let Maps { mask, xyz, cells } = maps;
+    let n = cells.checked_mul(cells).ok_or(DecodeError::Shape)?;
+    if mask.len() != n || xyz.len() != 3 * n || out.len() < n {
+        return Err(DecodeError::Shape);
+    }
+    let mut count = 0;
+    for (k, (&m, v)) in mask.iter().zip(xyz.chunks_exact(3)).enumerate() {
+        if mask_value(m) <= 0.0 {
+            continue;
+        }
+        let (x, y) = roi.cell_centre(k / cells, k % cells, cells);
+        let mut object = [0.0; 3];
+        for ((o, &q), h) in object.iter_mut().zip(v).zip(half_extent) {
+            *o = xyz_value(q) * h;
+        }
+        if let Some(slot) = out.get_mut(count) {
+            *slot = Correspondence { object, pixel: [x, y] };
+            count += 1;
+        }
+    }
+    Ok(count)
 }
 
 const _: () = assert!(POSE.check().is_ok(), "implicit pose description is malformed");
@@ -429,6 +490,41 @@ mod tests {
             for b in &hashes[i + 1..] {
                 assert_ne!(a, b);
             }
+        }
+    }
+
+    #[test]
+    fn correspondences_are_the_marked_cells() {
+        // A 2×2 grid over a 40-pixel ROI centred at (100, 50): cell centres
+        // at 90 / 110 (x) and 40 / 60 (y).
+        let roi = Roi { cx: 100.0, cy: 50.0, side: 40.0 };
+        let mask = [1.0f32, -1.0, 0.5, 0.0];
+        let xyz = [0.5f32, -0.5, 1.0, 9.0, 9.0, 9.0, -1.0, 0.25, 0.0, 9.0, 9.0, 9.0];
+        let mut out = [Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; 4];
+        let n =
+            correspondences(Maps { mask: &mask, xyz: &xyz, cells: 2 }, |v| v, |v| v, &roi, [2.0, 4.0, 0.5], &mut out)
+                .unwrap();
+        assert_eq!(n, 2);
+        assert_eq!(out[0], Correspondence { object: [1.0, -2.0, 0.5], pixel: [90.0, 40.0] });
+        assert_eq!(out[1], Correspondence { object: [-2.0, 1.0, 0.0], pixel: [90.0, 60.0] });
+        // int8 through a quantisation: zero point 3, so q = 3 is logit 0.
+        let q = crate::model::TensorQuant { scale: 0.5, zero_point: 3 };
+        let x = crate::model::TensorQuant { scale: 0.25, zero_point: 1 };
+        let deq = |q: crate::model::TensorQuant| move |v| q.dequantize(v);
+        let n = correspondences(
+            Maps { mask: &[4i8, 3, 2, 127], xyz: &[5i8; 12], cells: 2 },
+            deq(q),
+            deq(x),
+            &roi,
+            [1.0; 3],
+            &mut out,
+        );
+        assert_eq!(n, Ok(2));
+        assert_eq!(out[1].pixel, [110.0, 60.0]);
+        assert_eq!(out[1].object, [1.0; 3]);
+        for (m, x, buf) in [(&mask[..3], &xyz[..], 4), (&mask[..], &xyz[..11], 4), (&mask[..], &xyz[..], 3)] {
+            let r = correspondences(Maps { mask: m, xyz: x, cells: 2 }, |v| v, |v| v, &roi, [1.0; 3], &mut out[..buf]);
+            assert_eq!(r, Err(DecodeError::Shape));
         }
     }
 }

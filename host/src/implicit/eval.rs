@@ -11,7 +11,7 @@
 //! 1.5, no jitter): this scores the pose network alone; the detector's
 //! boxes replace them once it is trained.
 
-use orbpose_core::model::implicit::{MASK_OUTPUT, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
+use orbpose_core::model::implicit::{self, MASK_OUTPUT, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
 use orbpose_core::model::{Arch, ValidatedModel};
 use orbpose_core::pnp::{self, Correspondence, RansacConfig};
 use orbpose_core::pose::{Camera, RigidPose};
@@ -105,22 +105,14 @@ fn map_errors(out: &PoseOutputs, sample: &RoiSample, half_extent: [f32; 3]) -> (
     (if union > 0 { inter as f64 / union as f64 } else { 1.0 }, if on > 0 { err / on as f64 } else { 0.0 })
 }
 
-/// The correspondences of one crop: the centres of the cells the mask
-/// marks (logit > 0) against their XYZ estimates in metres.
-fn correspondences(out: &PoseOutputs, roi: &Roi, cells: usize, half_extent: [f32; 3]) -> Vec<Correspondence> {
-    out.mask
-        .iter()
-        .enumerate()
-        .filter(|(_, m)| **m > 0.0)
-        .map(|(k, _)| {
-            let (x, y) = roi.cell_centre(k / cells, k % cells, cells);
-            let v = &out.xyz[3 * k..3 * k + 3];
-            Correspondence {
-                object: [v[0] * half_extent[0], v[1] * half_extent[1], v[2] * half_extent[2]],
-                pixel: [x, y],
-            }
-        })
-        .collect()
+/// The correspondences of one crop ([`implicit::correspondences`], the
+/// code the boards run).
+fn correspondences(out: &PoseOutputs, roi: &Roi, cells: usize, half_extent: [f32; 3]) -> Result<Vec<Correspondence>> {
+    let mut points = vec![Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; out.mask.len()];
+    let maps = implicit::Maps { mask: &out.mask, xyz: &out.xyz, cells };
+    let n = implicit::correspondences(maps, |v| v, |v| v, roi, half_extent, &mut points).map_err(|e| e.to_string())?;
+    points.truncate(n);
+    Ok(points)
 }
 
 fn core_camera(set: &GtSet) -> Camera {
@@ -176,7 +168,7 @@ pub fn evaluate_with(
         let sample = roi_sample(set, i, roi, &images[inst.pair], size)?;
         let out = predict(i, &sample, inst.object)?;
         let network = decode_pose(&out.rt, &roi, &camera, model.diameter_m).ok();
-        let points = correspondences(&out, &roi, cells, model.half_extent);
+        let points = correspondences(&out, &roi, cells, model.half_extent)?;
         let mut inliers = vec![false; points.len()];
         // Inliers within one output cell (at least 2 px): the correspondences'
         // own resolution.
