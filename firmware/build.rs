@@ -22,8 +22,9 @@ use std::path::{Path, PathBuf};
 const FIXTURE_ENV: &str = "ORBPOSE_VIPE_FIXTURE";
 
 /// The fixture's files: the visible frames (RGB565) and the IR frames
-/// (VoSPI segments) the simulated cameras send.
-const FIXTURE_FILES: [&str; 2] = ["visible.rgb565", "infrared.vospi"];
+/// (VoSPI segments) the simulated cameras send, and the implicit-pose
+/// network's scene.
+const FIXTURE_FILES: [&str; 3] = ["visible.rgb565", "infrared.vospi", "implicit.scene"];
 
 /// The memory layout for `target`, if it is one of the boards' targets.
 fn memory_layout(target: &str) -> Option<&'static str> {

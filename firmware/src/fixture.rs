@@ -5,7 +5,8 @@
 //! [`VISIBLE_FRAME_LEN`] bytes each: RGB565, big-endian words, what the
 //! OV5640 sends at 200×160) and `infrared.vospi` (whole Lepton frames of
 //! [`vospi::SEGMENTS`] segments of [`SEGMENT_LEN`] bytes each: the VoSPI
-//! packets a Lepton 3.5 sends) from the directory named by the environment
+//! packets a Lepton 3.5 sends) and `implicit.scene` (the implicit-pose
+//! network's input, [`crate::implicit::Scene`]) from the directory named by the environment
 //! variable `ORBPOSE_VIPE_FIXTURE` into `OUT_DIR`, or writes empty files
 //! there when it is unset; this module embeds them with `include_bytes!`.
 //! The QEMU tests (`orbpose-tests`) render the scenes deterministically and
@@ -48,6 +49,11 @@ pub static VISIBLE_FRAMES: &[u8] = embed!("visible.rgb565");
 /// fixture).
 pub static INFRARED_SEGMENTS: &[u8] = embed!("infrared.vospi");
 
+/// The implicit-pose scene: a fused frame, its camera, a region of
+/// interest and its object ([`crate::implicit::Scene::parse`]); empty
+/// without one.
+pub static IMPLICIT_SCENE: &[u8] = embed!("implicit.scene");
+
 /// Bytes of one IR frame's segments.
 pub const INFRARED_FRAME_LEN: usize = vospi::SEGMENTS as usize * SEGMENT_LEN;
 
@@ -83,7 +89,7 @@ mod tests {
 
     #[test]
     fn embedded_files_are_aligned_and_whole() {
-        for bytes in [VISIBLE_FRAMES, INFRARED_SEGMENTS] {
+        for bytes in [VISIBLE_FRAMES, INFRARED_SEGMENTS, IMPLICIT_SCENE] {
             assert!((bytes.as_ptr() as usize).is_multiple_of(16));
         }
         if is_present() {

@@ -23,7 +23,9 @@
 //! build-time [`fixture`]; [`report`] prints both results in the line format
 //! the QEMU tests parse; [`static_buffer`] gives the bins their large
 //! buffers as statics; [`program`] is the sequence every bin runs (smoke,
-//! then VIPE, then the report); [`boards`] has one module per board, compiled only
+//! then VIPE, then the implicit-pose network, then the report);
+//! [`implicit`] runs the implicit-pose network, DP-PnP and the EPnP
+//! baseline on one region of interest; [`boards`] has one module per board, compiled only
 //! for that board's feature and architecture; [`drivers`] configures the
 //! cameras (OV5640 over SCCB, the Lepton's CCI) through `embedded-hal`
 //! traits. The bins in `src/bin/` wire a board to the runs:
@@ -54,6 +56,7 @@ pub mod drivers;
 pub mod fixture;
 pub mod flight;
 pub mod frame_loop;
+pub mod implicit;
 pub mod placed;
 pub mod program;
 pub mod report;

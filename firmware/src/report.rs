@@ -20,8 +20,14 @@
 //! frame.1=error visible: frame truncated after 32000 bytes
 //! ...
 //! flight.frames=7 poses=3 ... expected=yes
+//! implicit.validate_instructions=<validating the implicit-pose blob>
+//! implicit=pose maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n>
+//! implicit.instructions=<crop>,<maps>,<dp-pnp>,<decode>,<epnp>
 //! result=pass
 //! ```
+//!
+//! ([`write_implicit`]; `implicit=absent` without a scene, and `network=`
+//! or `epnp=` say `error <message>` when that estimate failed.)
 //!
 //! Pose and confidence are `f32` in Rust's `{}` form, the shortest text that
 //! reads back as the same value, so equal text means equal bits on every
@@ -32,8 +38,10 @@
 use core::fmt::{self, Write};
 
 use crate::frame_loop::FrameResult;
+use crate::implicit::{ImplicitError, ImplicitReport};
 use crate::smoke::SmokeOutput;
 use orbpose_core::KernelError;
+use orbpose_core::pose::RigidPose;
 
 /// Writes the smoke lines of one run on `board` that took `instructions`.
 pub fn write_smoke<W: Write>(
@@ -108,6 +116,53 @@ pub fn write_frame<W: Write>(out: &mut W, result: &FrameResult, expected: bool) 
 /// Writes the line that says the build embedded no VIPE fixture.
 pub fn write_vipe_absent<W: Write>(out: &mut W) -> fmt::Result {
     writeln!(out, "vipe=absent")
+}
+
+/// Writes a rigid pose as its rotation (row-major) then translation.
+fn write_rigid<W: Write>(out: &mut W, pose: &RigidPose) -> fmt::Result {
+    for (i, v) in pose.rotation.iter().flatten().chain(&pose.translation).enumerate() {
+        if i > 0 {
+            out.write_char(',')?;
+        }
+        write!(out, "{v}")?;
+    }
+    Ok(())
+}
+
+/// Writes the implicit-pose run's lines: its outputs and its stage costs,
+/// or `error=implicit: <message>`.
+pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, ImplicitError>) -> fmt::Result {
+    let report = match result {
+        Ok(report) => report,
+        Err(e) => return writeln!(out, "error=implicit: {e}"),
+    };
+    write!(out, "implicit=pose maps_crc=0x{:08x} rt=", report.maps_crc)?;
+    for (i, q) in report.rt.iter().enumerate() {
+        if i > 0 {
+            out.write_char(',')?;
+        }
+        write!(out, "{q}")?;
+    }
+    out.write_str(" network=")?;
+    match &report.network {
+        Ok(pose) => write_rigid(out, pose)?,
+        Err(e) => write!(out, "error {e}")?,
+    }
+    out.write_str(" epnp=")?;
+    match &report.epnp {
+        Ok(solution) => {
+            write_rigid(out, &solution.pose)?;
+            write!(out, " inliers={}/{}", solution.inliers, report.correspondences)?;
+        }
+        Err(e) => write!(out, "error {e} inliers=0/{}", report.correspondences)?,
+    }
+    let c = &report.counts;
+    writeln!(out, "\nimplicit.instructions={},{},{},{},{}", c.crop, c.maps, c.dp_pnp, c.decode, c.epnp)
+}
+
+/// Writes `implicit=absent` (a build without an implicit-pose scene).
+pub fn write_implicit_absent<W: Write>(out: &mut W) -> fmt::Result {
+    writeln!(out, "implicit=absent")
 }
 
 /// Writes the last line: `result=pass` or `result=fail`.

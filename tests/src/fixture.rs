@@ -14,6 +14,15 @@
 //! [`CameraFixture::run_on_host`] runs the boards' flight program
 //! ([`orbpose_firmware::flight::run`]) on the same bytes here, with the same
 //! shipped weights.
+//!
+//! The implicit-pose scene (`implicit.scene`, [`ImplicitFixture`]) is one
+//! multi-object scene (test split, seed [`IMPLICIT_SEED`]) rendered with its
+//! ground truth and stored at the 160×128 network grid, fused by the
+//! shipped VIPE fusion blob on the int8 core (what a board would compute),
+//! with the region of interest of its first object from the ground-truth
+//! box at GDR-Net's zoom, as `orbpose eval-implicit` crops it.
+//! [`ImplicitFixture::run_on_host`] runs the boards' implicit-pose code on
+//! it here.
 
 use std::ffi::OsStr;
 use std::fs;
@@ -22,11 +31,20 @@ use std::sync::OnceLock;
 
 use orbpose_core::camera::DmaBuffer;
 use orbpose_core::frame::{ByteOrder, rgb888_to_rgb565};
+use orbpose_core::pose::{Camera, RigidPose};
+use orbpose_core::roi::Roi;
 use orbpose_core::vospi::{self, Reassembler};
 use orbpose_firmware::flight::{self, FlightBuffers, Scenes};
 use orbpose_firmware::frame_loop::{LoopBuffers, SEGMENT_LEN, VISIBLE_HEIGHT, VISIBLE_WIDTH};
-use orbpose_firmware::vipe::{ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN};
-use orbpose_host::render::{Condition, DatasetSpec, RenderSettings, Renderer, Split, default_spacecraft, render_pair};
+use orbpose_firmware::implicit::{self, ImplicitBuffers, ImplicitError, ImplicitReport, Scene, Target};
+use orbpose_firmware::report;
+use orbpose_firmware::vipe::{self, ARENA_LEN, INFRARED_LEN, ORIENTATION_LEN, PIXELS, VISIBLE_LEN, VipeBuffers};
+use orbpose_host::eval::add;
+use orbpose_host::implicit::data::{GtSet, ZOOM_SCALE};
+use orbpose_host::render::{
+    Condition, DatasetSpec, OutputOptions, RenderSettings, Renderer, Split, catalogue, default_spacecraft, render_pair,
+    write_dataset,
+};
 
 use crate::qemu::{self, FIXTURE_ENV};
 
@@ -39,6 +57,11 @@ pub const VISIBLE_FILE: &str = "visible.rgb565";
 /// The IR segments file.
 pub const INFRARED_FILE: &str = "infrared.vospi";
 
+/// Seed of the implicit-pose scene (test split).
+pub const IMPLICIT_SEED: u64 = 7;
+/// The implicit-pose scene file, as `firmware/build.rs` expects it.
+pub const IMPLICIT_FILE: &str = "implicit.scene";
+
 /// The fixture's bytes and where they are on disk.
 #[derive(Debug)]
 pub struct CameraFixture {
@@ -48,6 +71,23 @@ pub struct CameraFixture {
     pub visible: Vec<u8>,
     /// Every IR frame as four VoSPI segments, back to back.
     pub infrared: Vec<u8>,
+    /// The implicit-pose scene.
+    pub implicit: ImplicitFixture,
+}
+
+/// The implicit-pose scene of the fixture and its truth.
+#[derive(Debug)]
+pub struct ImplicitFixture {
+    /// The scene file's bytes.
+    pub bytes: Vec<u8>,
+    /// The object's name.
+    pub object: String,
+    /// The object's true pose.
+    pub truth: RigidPose,
+    /// Its model points, metres (for ADD).
+    pub points: Vec<[f32; 3]>,
+    /// Whether ADD-S applies.
+    pub symmetric: bool,
 }
 
 /// The fixture directory.
@@ -94,9 +134,11 @@ impl CameraFixture {
         }
         let dir = fixture_dir();
         fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let implicit = ImplicitFixture::generate(&dir.join("implicit-render"))?;
         write_if_changed(&dir.join(VISIBLE_FILE), &visible)?;
         write_if_changed(&dir.join(INFRARED_FILE), &infrared)?;
-        Ok(Self { dir, visible, infrared })
+        write_if_changed(&dir.join(IMPLICIT_FILE), &implicit.bytes)?;
+        Ok(Self { dir, visible, infrared, implicit })
     }
 
     /// The environment that makes a firmware build embed this fixture.
@@ -140,6 +182,114 @@ impl CameraFixture {
         });
         (text, pass)
     }
+}
+
+impl ImplicitFixture {
+    /// Renders the scene into `render_dir` (replaced), fuses it and builds
+    /// the scene file.
+    fn generate(render_dir: &Path) -> Result<Self, String> {
+        let _ = fs::remove_dir_all(render_dir);
+        let settings = RenderSettings { supersample: 1, ..RenderSettings::default() };
+        let objects = catalogue(16).map_err(|e| format!("catalogue: {e}"))?;
+        let renderer = Renderer::with_objects(objects, settings).map_err(|e| format!("renderer: {e}"))?;
+        let spec = DatasetSpec { seed: IMPLICIT_SEED, split: Split::Test, condition: Condition::Normal, count: 1 };
+        let output = OutputOptions { downscale: 4, threads: Some(1), ..OutputOptions::default() };
+        write_dataset(&renderer, &spec, render_dir, &output).map_err(|e| format!("render: {e}"))?;
+        let set = GtSet::load(render_dir, None)?;
+        let inst = set.instances.first().ok_or("the scene has no object")?;
+        let model = set.objects.get(inst.object).ok_or("instance of an unknown object")?;
+        let [x0, y0, x1, y1] = inst.visible_box.ok_or("the first object is not visible")?;
+        let roi = Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(|e| e.to_string())?;
+        let sample = set.images.samples.get(inst.pair).ok_or("no images")?;
+        let fused = fuse(&sample.visible, &sample.infrared)?;
+        let c = set.camera;
+        let camera = Camera { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, width: c.width as u32, height: c.height as u32 };
+        let target = Target {
+            object: u32::try_from(inst.object).map_err(|e| e.to_string())?,
+            diameter: model.diameter_m,
+            half_extent: model.half_extent,
+        };
+        let scene = Scene { image: &fused, camera, roi, target };
+        let mut bytes = scene.header().ok_or("camera too large for a scene file")?.to_vec();
+        bytes.extend_from_slice(&fused);
+        Ok(Self {
+            bytes,
+            object: model.name.clone(),
+            truth: RigidPose { rotation: inst.rotation, translation: inst.translation },
+            points: model.points.clone(),
+            symmetric: model.symmetric,
+        })
+    }
+
+    /// The ADD (ADD-S for a symmetric object) error of `estimate`, mm.
+    fn add_mm(&self, estimate: &RigidPose) -> Option<f64> {
+        let error = if self.symmetric { add::add_s } else { add::add };
+        error(&self.points, estimate, &self.truth).map(|e| 1000.0 * e)
+    }
+
+    /// The network's and EPnP's ADD(-S) errors in `report`, for the log.
+    #[must_use]
+    pub fn describe(&self, report: &Result<ImplicitReport, ImplicitError>) -> String {
+        let threshold = 100.0 * add::diameter(&self.points);
+        match report {
+            Ok(r) => format!(
+                "ADD{} threshold {threshold:.0} mm; network error {:?} mm, EPnP error {:?} mm on {} correspondences",
+                if self.symmetric { "-S" } else { "" },
+                r.network.as_ref().ok().and_then(|p| self.add_mm(p)),
+                r.epnp.as_ref().ok().and_then(|s| self.add_mm(&s.pose)),
+                r.correspondences,
+            ),
+            Err(e) => format!("error: {e}"),
+        }
+    }
+
+    /// The boards' implicit-pose code ([`implicit::validate`],
+    /// [`implicit::run`], [`report::write_implicit`]) on the scene here,
+    /// with a clock that ticks once a read: its lines and its result.
+    ///
+    /// # Errors
+    /// The scene or the shipped blob is refused.
+    pub fn run_on_host(&self) -> Result<(String, Result<ImplicitReport, ImplicitError>), String> {
+        let scene = Scene::parse(&self.bytes).map_err(|e| e.to_string())?;
+        let blob = orbpose_weights_blob()?;
+        let mut arena = vec![0i8; implicit::ARENA_LEN].into_boxed_slice();
+        let model = implicit::validate(blob, &mut arena).map_err(|e| e.to_string())?;
+        let mut arena: Box<[i8; implicit::ARENA_LEN]> = arena.try_into().map_err(|_| "arena size")?;
+        let mut crop = Box::new([0u8; implicit::CROP_LEN]);
+        let mut points =
+            Box::new([orbpose_core::pnp::Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; implicit::POINTS]);
+        let mut inliers = Box::new([false; implicit::POINTS]);
+        let buffers =
+            ImplicitBuffers { arena: &mut arena, crop: &mut crop, points: &mut points, inliers: &mut inliers };
+        let mut t = 0u64;
+        let result = implicit::run(&model, &scene, buffers, || {
+            t += 1;
+            t
+        });
+        let mut text = String::new();
+        report::write_implicit(&mut text, &result).map_err(|e| e.to_string())?;
+        Ok((text, result))
+    }
+}
+
+/// The shipped implicit-pose blob (what the boards run).
+fn orbpose_weights_blob() -> Result<&'static [u8], String> {
+    orbpose_weights::find(implicit::BLOB).map(|e| e.bytes).ok_or_else(|| format!("no shipped {}", implicit::BLOB))
+}
+
+/// The RGB image the shipped VIPE fusion blob makes of a pair at the grid,
+/// on the int8 core (the firmware's [`vipe::run`]).
+fn fuse(visible: &[u8], infrared: &[u8]) -> Result<Vec<u8>, String> {
+    let blobs = flight::shipped_blobs().ok_or("no shipped VIPE weights")?;
+    let mut arena = vec![0i8; ARENA_LEN].into_boxed_slice();
+    let mut fused_value = Box::new([0u8; PIXELS]);
+    let mut fused_rgb = Box::new([0u8; VISIBLE_LEN]);
+    let mut orientation = Box::new([0f32; ORIENTATION_LEN]);
+    let arena: &mut [i8; ARENA_LEN] = (&mut *arena).try_into().map_err(|_| "arena size")?;
+    let buffers =
+        VipeBuffers { arena, fused_value: &mut fused_value, fused_rgb: &mut fused_rgb, orientation: &mut orientation };
+    vipe::run(blobs.fusion, blobs.pose, visible, infrared, buffers).map_err(|e| format!("fusion: {e}"))?;
+    Ok(fused_rgb.to_vec())
 }
 
 /// The fixture, generated on first use (once per process).

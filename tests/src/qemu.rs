@@ -90,9 +90,55 @@ pub struct Report {
     /// The flight program's lines; `None` after `vipe=absent` (a build
     /// without a camera fixture).
     pub flight: Option<FlightLines>,
+    /// The implicit-pose network's lines; `None` after `implicit=absent`.
+    pub implicit: Option<ImplicitLines>,
     /// The `stack_bytes_max=` line: the stack's high-water mark, measured
     /// by painting (`orbpose_firmware::stack`).
     pub stack_bytes_max: Option<u64>,
+}
+
+/// The implicit-pose network's lines of a report
+/// (`orbpose_firmware::report::write_implicit`).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ImplicitLines {
+    /// The `implicit=` result line, trimmed: the raw outputs and both
+    /// poses, nothing that depends on timing.
+    pub result: String,
+    /// `implicit.instructions=`: crop, maps, DP-PnP head, decode, EPnP.
+    pub instructions: [u64; 5],
+    /// `implicit.validate_instructions=`, when the report has it (the
+    /// host's run has not).
+    pub validate_instructions: Option<u64>,
+}
+
+/// Parses the implicit-pose lines of a report (or of the host's run);
+/// other lines are ignored. `Ok(None)` after `implicit=absent`; fails on
+/// an `error=` line or a missing line.
+pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String> {
+    let mut lines = ImplicitLines::default();
+    let mut counts = None;
+    for line in text.lines().map(str::trim) {
+        let Some((key, value)) = line.split_once('=') else { continue };
+        match key {
+            "implicit" if value == "absent" => return Ok(None),
+            "implicit" => lines.result = line.to_owned(),
+            "implicit.validate_instructions" => lines.validate_instructions = Some(parse_count(line, value)?),
+            "implicit.instructions" => {
+                let parsed: Result<Vec<u64>, _> = value.split(',').map(str::parse).collect();
+                counts = match parsed.map_err(|e| format!("bad line {line:?}: {e}"))?[..] {
+                    [a, b, c, d, e] => Some([a, b, c, d, e]),
+                    _ => return Err(format!("bad line {line:?}")),
+                };
+            }
+            "error" => return Err(format!("firmware reported an error: {value}")),
+            _ => {}
+        }
+    }
+    if lines.result.is_empty() {
+        return Err("no implicit= line".to_owned());
+    }
+    lines.instructions = counts.ok_or("no implicit.instructions= line")?;
+    Ok(Some(lines))
 }
 
 /// The flight program's lines of a report (`orbpose_firmware::flight::run`).
@@ -286,7 +332,8 @@ pub fn parse_report(text: &str) -> Result<Report, String> {
     let checksum = checksum.ok_or_else(|| missing("checksum"))?;
     let instructions = instructions.ok_or_else(|| missing("instructions"))?;
     let flight = if vipe_absent { None } else { Some(parse_flight_lines(text)?) };
-    Ok(Report { board, output, checksum, instructions, flight, stack_bytes_max })
+    let implicit = parse_implicit_lines(text)?;
+    Ok(Report { board, output, checksum, instructions, flight, implicit, stack_bytes_max })
 }
 
 /// Runs an already built firmware ELF on `board` under
@@ -339,7 +386,7 @@ mod tests {
 
     #[test]
     fn parses_both_line_endings() {
-        let text = format!("{SMOKE}vipe=absent\r\nresult=pass\r\n");
+        let text = format!("{SMOKE}vipe=absent\r\nimplicit=absent\r\nresult=pass\r\n");
         assert_eq!(parse_report(&format!("{text}stack_bytes_max=96\r\n")).unwrap().stack_bytes_max, Some(96));
         let report = parse_report(&text).unwrap();
         let expected = Report {
@@ -348,6 +395,7 @@ mod tests {
             checksum: 0xabcd,
             instructions: 42,
             flight: None,
+            implicit: None,
             stack_bytes_max: None,
         };
         assert_eq!(report, expected);
@@ -359,9 +407,18 @@ mod tests {
                           frame.1=error visible: truncated\r\nframe.1.expected=yes instructions=0,6,0,0,0\r\n\
                           flight.frames=2 poses=1 expected=yes\r\n";
 
+    const IMPLICIT: &str = "implicit.validate_instructions=9\r\nimplicit=pose maps_crc=0x00000002 rt=1,2\r\n\
+                            implicit.instructions=1,2,3,4,5\r\n";
+
     #[test]
     fn parses_flight_lines() {
-        let report = parse_report(&format!("{SMOKE}{FLIGHT}result=pass\r\n")).unwrap();
+        let report = parse_report(&format!("{SMOKE}{FLIGHT}{IMPLICIT}result=pass\r\n")).unwrap();
+        let implicit = ImplicitLines {
+            result: "implicit=pose maps_crc=0x00000002 rt=1,2".into(),
+            instructions: [1, 2, 3, 4, 5],
+            validate_instructions: Some(9),
+        };
+        assert_eq!(report.implicit, Some(implicit));
         let expected = FlightLines {
             frames: vec!["frame.0=pose fused_crc=0x00000001 xy=1,-1".into(), "frame.1=error visible: truncated".into()],
             instructions: vec![[1, 2, 3, 4, 5], [0, 6, 0, 0, 0]],
@@ -383,6 +440,12 @@ mod tests {
         assert!(no_flight.contains("flight"), "{no_flight}");
         let flight_error = parse_report(&format!("{SMOKE}error=flight: weights refused\n")).unwrap_err();
         assert!(flight_error.contains("weights refused"), "{flight_error}");
+        let no_implicit = parse_report(&format!("{SMOKE}{FLIGHT}result=pass\n")).unwrap_err();
+        assert!(no_implicit.contains("implicit"), "{no_implicit}");
+        let no_counts = IMPLICIT.replace("implicit.instructions=1,2,3,4,5", "");
+        assert!(parse_report(&format!("{SMOKE}{FLIGHT}{no_counts}")).unwrap_err().contains("implicit.instructions"));
+        let failed = parse_report(&format!("{SMOKE}{FLIGHT}error=implicit: model: bad blob\n")).unwrap_err();
+        assert!(failed.contains("bad blob"), "{failed}");
         let unexpected = FLIGHT.replace("frame.1.expected=yes", "frame.1.expected=no");
         assert!(parse_report(&format!("{SMOKE}{unexpected}")).unwrap_err().contains("not as scripted"));
     }

@@ -26,7 +26,7 @@ use std::time::Instant;
 use orbpose_core::telemetry::{OnboardTime, StageCycles, Telemetry, TelemetryPacket, decode_telemetry};
 use orbpose_firmware::smoke;
 use orbpose_tests::fixture::{CameraFixture, camera_fixture};
-use orbpose_tests::qemu::{self, Board, FlightLines};
+use orbpose_tests::qemu::{self, Board, FlightLines, ImplicitLines};
 
 fn fixture() -> &'static CameraFixture {
     static TIMED: OnceLock<()> = OnceLock::new();
@@ -79,6 +79,30 @@ fn untimed(lines: &[String]) -> Vec<TelemetryPacket> {
         .collect()
 }
 
+/// The implicit-pose lines of the host's run on the fixture's scene,
+/// computed once, with the poses' errors against the truth printed.
+fn host_implicit() -> &'static ImplicitLines {
+    static HOST: OnceLock<ImplicitLines> = OnceLock::new();
+    HOST.get_or_init(|| {
+        let implicit = &fixture().implicit;
+        let (text, result) = match implicit.run_on_host() {
+            Ok(run) => run,
+            Err(e) => panic!("the implicit-pose run failed on the host: {e}"),
+        };
+        let lines = match qemu::parse_implicit_lines(&text) {
+            Ok(Some(lines)) => lines,
+            other => panic!("host implicit-pose report: {other:?}\n{text}"),
+        };
+        println!(
+            "host (x86-64) implicit-pose on the {} ({}):\n  {}",
+            implicit.object,
+            implicit.describe(&result),
+            lines.result
+        );
+        lines
+    })
+}
+
 fn check_board(board: &Board) {
     let host = match smoke::run() {
         Ok(host) => host,
@@ -120,6 +144,23 @@ fn check_board(board: &Board) {
     assert_eq!(board_tm, host_tm, "{}: telemetry differs from the host's", board.name);
     assert!(estimates.len() == 3 && estimates.iter().all(|&n| n > 0), "{}: estimates {estimates:?}", board.name);
     assert!(flight.validate_instructions > 0, "{}: no validation instructions counted", board.name);
+
+    // The implicit-pose network, DP-PnP and the EPnP baseline on the
+    // fixture's scene: the same outputs and poses, bit for bit.
+    let Some(implicit) = &report.implicit else {
+        panic!("{}: firmware says implicit=absent although it was built with the scene", board.name)
+    };
+    let [crop, maps, dp_pnp, decode, epnp] = implicit.instructions;
+    println!(
+        "{} implicit-pose: validating {:?} instructions; crop {crop}, maps {maps}, DP-PnP head {dp_pnp}, \
+         decode {decode} (network pose {} in all), EPnP + RANSAC {epnp} instructions",
+        board.name,
+        implicit.validate_instructions,
+        dp_pnp + decode,
+    );
+    assert_eq!(implicit.result, host_implicit().result, "{}: implicit-pose results differ from the host's", board.name);
+    assert!(implicit.instructions.iter().all(|&n| n > 0), "{}: {:?}", board.name, implicit.instructions);
+    assert!(implicit.validate_instructions.is_some_and(|n| n > 0), "{}: no implicit validation count", board.name);
 }
 
 #[test]

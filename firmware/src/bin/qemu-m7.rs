@@ -31,7 +31,7 @@ mod board {
 
     use cortex_m_rt::{ExceptionFrame, entry, exception};
     use orbpose_firmware::boards::mps2_an500::{self, Console, InstructionCounter};
-    use orbpose_firmware::{flight, program, stack};
+    use orbpose_firmware::{flight, implicit, program, stack};
 
     #[entry]
     fn main() -> ! {
@@ -44,9 +44,13 @@ mod board {
             mps2_an500::exit(false);
         };
         let counter = InstructionCounter::start(peripherals.SYST);
-        let pass = program::run(&mut Console::stdout(), mps2_an500::BOARD, flight::take_static_buffers(), || {
-            counter.instructions()
-        });
+        let pass = program::run(
+            &mut Console::stdout(),
+            mps2_an500::BOARD,
+            flight::take_static_buffers(),
+            implicit::take_static_buffers(),
+            || counter.instructions(),
+        );
         // SAFETY: the region `paint` painted, readable RAM.
         let used = unsafe { stack::high_water(bottom, top) };
         let _ = writeln!(Console::stdout(), "stack_bytes_max={used}");

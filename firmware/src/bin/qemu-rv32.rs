@@ -32,7 +32,7 @@ mod board {
     use core::panic::PanicInfo;
 
     use orbpose_firmware::boards::qemu_virt::{self, Uart};
-    use orbpose_firmware::{flight, program, stack};
+    use orbpose_firmware::{flight, implicit, program, stack};
     use riscv::register::{mcause, mepc, mtval};
 
     /// Exit status of a failed smoke or VIPE run.
@@ -48,8 +48,13 @@ mod board {
         // SAFETY: the linker script's stack region, painted below this
         // frame before anything else runs.
         unsafe { stack::paint(bottom, top) };
-        let pass =
-            program::run(&mut Uart, qemu_virt::BOARD, flight::take_static_buffers(), qemu_virt::instructions_retired);
+        let pass = program::run(
+            &mut Uart,
+            qemu_virt::BOARD,
+            flight::take_static_buffers(),
+            implicit::take_static_buffers(),
+            qemu_virt::instructions_retired,
+        );
         // SAFETY: the region `paint` painted, readable RAM.
         let used = unsafe { stack::high_water(bottom, top) };
         let _ = writeln!(Uart, "stack_bytes_max={used}");

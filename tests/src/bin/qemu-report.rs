@@ -11,7 +11,10 @@
 //! pose, all stages), `text_bytes`, `rodata_bytes`, `data_bytes`,
 //! `bss_bytes` (from the ELF's section headers), `stack_bytes_max` (the
 //! stack's high-water mark, measured by painting) and `static_ram_bytes`
-//! (`.data` + `.bss` + stack). Exits 1 with a one-line error when the build
+//! (`.data` + `.bss` + stack), and `implicit_pose`: the implicit-pose
+//! network on the fixture's scene, its instructions by stage (crop, maps,
+//! DP-PnP head, decode, EPnP + RANSAC) and the totals of its two ways to a
+//! pose. Exits 1 with a one-line error when the build
 //! or the run fails.
 
 use std::path::Path;
@@ -95,6 +98,16 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
         }));
     }
     let per_frame = if totals.is_empty() { 0 } else { totals.iter().sum::<u64>() / totals.len() as u64 };
+    let implicit = run.report.implicit.as_ref().map(|i| {
+        let [crop, maps, dp_pnp, decode, epnp] = i.instructions;
+        json!({
+            "validate_instructions": i.validate_instructions,
+            "instructions": { "crop": crop, "maps": maps, "dp_pnp_head": dp_pnp, "decode": decode, "epnp_ransac": epnp },
+            "network_pose_instructions": crop + maps + dp_pnp + decode,
+            "epnp_pose_instructions": crop + maps + epnp,
+            "result": i.result,
+        })
+    });
     Ok(json!({
         "target": board.target,
         "board": board.name,
@@ -110,6 +123,7 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
         "static_ram_bytes": data + bss + stack,
         "flash_bytes": text + rodata + data,
         "summary": flight.summary,
+        "implicit_pose": implicit,
     }))
 }
 
@@ -130,7 +144,7 @@ fn main() -> ExitCode {
         Ok(value) => {
             println!(
                 "{} ({}): {} poses, {} instructions a frame; text {} B, rodata {} B, data {} B, bss {} B, stack {} B \
-                 (static RAM {} B)",
+                 (static RAM {} B); implicit-pose {}",
                 board.name,
                 board.target,
                 value["pose"].as_array().map_or(0, Vec::len),
@@ -140,7 +154,8 @@ fn main() -> ExitCode {
                 value["data_bytes"],
                 value["bss_bytes"],
                 value["stack_bytes_max"],
-                value["static_ram_bytes"]
+                value["static_ram_bytes"],
+                value["implicit_pose"]["instructions"]
             );
             ExitCode::SUCCESS
         }

@@ -1,0 +1,493 @@
+//! The implicit-pose network on one region of interest, as the boards run
+//! it: crop, int8 network, DP-PnP decode, and the classical baseline on the
+//! same maps.
+//!
+//! [`run`] takes a fused RGB frame at the network grid, a region of
+//! interest and the object it holds (a [`Scene`]), and:
+//!
+//! 1. **crop**: resamples the ROI to the network's `64 × 64` with
+//!    [`orbpose_core::roi::crop_bilinear`] and appends the one-hot class
+//!    planes (the input the host trains and evaluates on);
+//! 2. **maps**: runs the network's backbone, implicit pyramid and heads
+//!    (mask, surface regions, XYZ);
+//! 3. **DP-PnP**: the rest of the network, the two-stream head to the 9D
+//!    rotation and the scale-invariant translation;
+//! 4. **decode**: SVD special orthogonalisation and SITE to an egocentric
+//!    pose ([`implicit::decode_pose`]);
+//! 5. **EPnP**: the classical baseline on the same maps:
+//!    [`implicit::correspondences`] then RANSAC EPnP with Gauss–Newton
+//!    refinement ([`pnp::ransac`]), inliers within one output cell, as
+//!    `orbpose eval-implicit` scores it.
+//!
+//! and condenses what came out into an [`ImplicitReport`], with the
+//! instructions each stage took. Equal reports on the host and a board
+//! prove that the board computes, bit for bit, what the host computes.
+//!
+//! The scene is the fourth fixture file (`implicit.scene`, [`Scene::parse`]):
+//! the boards have no trained detector yet, so the region of interest comes
+//! with the frame, as the host's evaluation takes it from the ground-truth
+//! box. Every buffer is the caller's ([`ImplicitBuffers`]); nothing is
+//! allocated and every failure is an [`ImplicitError`] value.
+
+use core::fmt;
+
+use crc::Digest;
+use orbpose_core::model::implicit::{
+    self, DecodeError, MASK_OUTPUT, OBJECTS, POSE, ROI, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
+};
+use orbpose_core::model::{ModelError, Plan, TensorQuant, ValidatedModel};
+use orbpose_core::pnp::{self, Correspondence, PnpError, PnpSolution, RansacConfig};
+use orbpose_core::pose::{Camera, RigidPose};
+use orbpose_core::roi::{self, Roi, RoiError};
+
+use crate::static_buffer::StaticBuffer;
+use crate::vipe::CRC32;
+
+/// The shipped blob the boards run (`orbpose-weights`).
+pub const BLOB: &str = "implicit-pose.blob";
+
+/// Arena bytes of [`POSE`].
+pub const ARENA_LEN: usize = Plan::new(&POSE).arena_len();
+
+/// Bytes of the RGB crop.
+pub const CROP_LEN: usize = ROI * ROI * 3;
+
+/// Cells per side of the network's maps.
+pub const CELLS: usize = POSE.shape(POSE.output_at(MASK_OUTPUT)).h;
+
+/// Most correspondences: one per map cell.
+pub const POINTS: usize = CELLS * CELLS;
+
+/// The caller-owned buffers of one run.
+#[derive(Debug)]
+pub struct ImplicitBuffers<'a> {
+    /// The network's arena.
+    pub arena: &'a mut [i8; ARENA_LEN],
+    /// The RGB crop.
+    pub crop: &'a mut [u8; CROP_LEN],
+    /// The correspondences of the EPnP baseline.
+    pub points: &'a mut [Correspondence; POINTS],
+    /// RANSAC's inlier flags.
+    pub inliers: &'a mut [bool; POINTS],
+}
+
+/// The arena, for [`take_static_buffers`].
+static ARENA: StaticBuffer<i8, ARENA_LEN> = StaticBuffer::new([0; ARENA_LEN]);
+/// The crop, for [`take_static_buffers`].
+static CROP: StaticBuffer<u8, CROP_LEN> = StaticBuffer::new([0; CROP_LEN]);
+/// The correspondences, for [`take_static_buffers`].
+static POINT_BUFFER: StaticBuffer<Correspondence, POINTS> =
+    StaticBuffer::new([Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; POINTS]);
+/// The inlier flags, for [`take_static_buffers`].
+static INLIERS: StaticBuffer<bool, POINTS> = StaticBuffer::new([false; POINTS]);
+
+/// The buffers as zero-initialised statics (in `.bss`, about 190 KB, and
+/// only in a program that calls this): `Some` the first time, `None` after.
+pub fn take_static_buffers() -> Option<ImplicitBuffers<'static>> {
+    Some(ImplicitBuffers {
+        arena: ARENA.take()?,
+        crop: CROP.take()?,
+        points: POINT_BUFFER.take()?,
+        inliers: INLIERS.take()?,
+    })
+}
+
+/// The object a region of interest holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    /// Its class: the one-hot plane set in the input (below [`OBJECTS`]).
+    pub object: u32,
+    /// Its diameter, metres (the SITE depth's scale).
+    pub diameter: f32,
+    /// Half its bounding-box extent per axis, metres (the XYZ map's scale).
+    pub half_extent: [f32; 3],
+}
+
+/// One frame to run on: the fused RGB image, its camera, the region of
+/// interest and its object.
+#[derive(Debug, Clone, Copy)]
+pub struct Scene<'a> {
+    /// RGB888, row-major, `camera.width × camera.height`.
+    pub image: &'a [u8],
+    /// The camera of `image` (its width and height are the image's).
+    pub camera: Camera,
+    /// The region of interest.
+    pub roi: Roi,
+    /// What it holds.
+    pub target: Target,
+}
+
+/// Why a scene file does not parse.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum SceneError {
+    /// Shorter than the header.
+    Truncated,
+    /// The magic is not [`SCENE_MAGIC`].
+    Magic,
+    /// The image is not `width × height × 3` bytes.
+    ImageLength,
+}
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Truncated => "scene shorter than its header",
+            Self::Magic => "not a scene file (bad magic)",
+            Self::ImageLength => "scene image is not width x height x 3 bytes",
+        })
+    }
+}
+
+/// The first four bytes of a scene file.
+pub const SCENE_MAGIC: [u8; 4] = *b"OPIS";
+
+/// Bytes of a scene file's header: the magic, `width` and `height` (`u16`),
+/// then little-endian `f32`s `fx, fy, cx, cy`, the ROI's `cx, cy, side`,
+/// the object class (`u32`), its diameter and half extents; the RGB888
+/// image follows.
+pub const SCENE_HEADER_LEN: usize = 56;
+
+impl<'a> Scene<'a> {
+    /// Reads a scene file (see [`SCENE_HEADER_LEN`]). Values are not
+    /// checked here: [`run`] refuses a bad ROI, camera or class.
+    ///
+    /// # Errors
+    /// A [`SceneError`] for a short file, a wrong magic or an image of the
+    /// wrong length.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, SceneError> {
+        let (header, image) = bytes.split_at_checked(SCENE_HEADER_LEN).ok_or(SceneError::Truncated)?;
+        let word = |k: usize| -> [u8; 4] {
+            let mut w = [0; 4];
+            w.copy_from_slice(header.get(4 * k..4 * k + 4).unwrap_or(&[0; 4]));
+            w
+        };
+        let f = |k: usize| f32::from_le_bytes(word(k));
+        if word(0) != SCENE_MAGIC {
+            return Err(SceneError::Magic);
+        }
+        let [w0, w1, h0, h1] = word(1);
+        let (width, height) = (u16::from_le_bytes([w0, w1]), u16::from_le_bytes([h0, h1]));
+        if image.len() != usize::from(width) * usize::from(height) * 3 {
+            return Err(SceneError::ImageLength);
+        }
+        Ok(Self {
+            image,
+            camera: Camera { fx: f(2), fy: f(3), cx: f(4), cy: f(5), width: width.into(), height: height.into() },
+            roi: Roi { cx: f(6), cy: f(7), side: f(8) },
+            target: Target { object: u32::from_le_bytes(word(9)), diameter: f(10), half_extent: [f(11), f(12), f(13)] },
+        })
+    }
+
+    /// The header of this scene's file ([`Self::parse`] reads it back);
+    /// `None` if the camera's size does not fit `u16`.
+    #[must_use]
+    pub fn header(&self) -> Option<[u8; SCENE_HEADER_LEN]> {
+        let c = &self.camera;
+        let (width, height) = (u16::try_from(c.width).ok()?, u16::try_from(c.height).ok()?);
+        let t = &self.target;
+        let mut out = [0u8; SCENE_HEADER_LEN];
+        let [w0, w1] = width.to_le_bytes();
+        let [h0, h1] = height.to_le_bytes();
+        let words: [[u8; 4]; 14] = [
+            SCENE_MAGIC,
+            [w0, w1, h0, h1],
+            c.fx.to_le_bytes(),
+            c.fy.to_le_bytes(),
+            c.cx.to_le_bytes(),
+            c.cy.to_le_bytes(),
+            self.roi.cx.to_le_bytes(),
+            self.roi.cy.to_le_bytes(),
+            self.roi.side.to_le_bytes(),
+            t.object.to_le_bytes(),
+            t.diameter.to_le_bytes(),
+            t.half_extent[0].to_le_bytes(),
+            t.half_extent[1].to_le_bytes(),
+            t.half_extent[2].to_le_bytes(),
+        ];
+        for (chunk, w) in out.chunks_exact_mut(4).zip(words) {
+            chunk.copy_from_slice(&w);
+        }
+        Some(out)
+    }
+}
+
+/// Why a run failed before it produced its maps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum ImplicitError {
+    /// The blob was refused, or the network failed.
+    Model(ModelError),
+    /// The ROI or the image size is unusable.
+    Roi(RoiError),
+    /// The object class is not one of the network's.
+    Object(u32),
+    /// The outputs are not the shapes of [`POSE`].
+    Shape,
+}
+
+impl fmt::Display for ImplicitError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Model(e) => write!(f, "model: {e}"),
+            Self::Roi(e) => write!(f, "roi: {e}"),
+            Self::Object(k) => write!(f, "object class {k} is not below {OBJECTS}"),
+            Self::Shape => f.write_str("outputs are not the implicit-pose shapes"),
+        }
+    }
+}
+
+impl From<ModelError> for ImplicitError {
+    fn from(e: ModelError) -> Self {
+        Self::Model(e)
+    }
+}
+
+/// Instructions (or whatever the counter counts) of each stage of [`run`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StageCounts {
+    /// Crop and input planes.
+    pub crop: u64,
+    /// Backbone, pyramid and the three map heads.
+    pub maps: u64,
+    /// The DP-PnP head (the layers after the maps).
+    pub dp_pnp: u64,
+    /// SVD and SITE decode.
+    pub decode: u64,
+    /// Correspondences and RANSAC EPnP with refinement.
+    pub epnp: u64,
+}
+
+/// What one run produced, condensed for comparison across targets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImplicitReport {
+    /// CRC-32/ISO-HDLC of the raw int8 mask, SRM and XYZ maps, in that
+    /// order (two's-complement bytes).
+    pub maps_crc: u32,
+    /// The raw int8 head: 9 rotation values then 3 SITE values.
+    pub rt: [i8; 12],
+    /// The network's decoded pose.
+    pub network: Result<RigidPose, DecodeError>,
+    /// Correspondences the mask marked.
+    pub correspondences: usize,
+    /// The EPnP baseline on them.
+    pub epnp: Result<PnpSolution, PnpError>,
+    /// What each stage cost.
+    pub counts: StageCounts,
+}
+
+/// The pose network on `blob`, validated (which runs it once on a zero
+/// input) in `arena`.
+///
+/// # Errors
+/// [`ImplicitError::Model`] for a blob that does not validate.
+pub fn validate<'b>(blob: &'b [u8], arena: &mut [i8]) -> Result<ValidatedModel<'b>, ImplicitError> {
+    Ok(ValidatedModel::new(&POSE, blob, arena)?)
+}
+
+/// Feeds every byte of `tensor` (two's complement) to `digest`.
+fn digest_i8(digest: &mut Digest<'_, u32>, tensor: &[i8]) {
+    for &q in tensor {
+        digest.update(&[q.cast_unsigned()]);
+    }
+}
+
+/// Runs `model` (validated [`POSE`]) on `scene` in `buffers`, reading
+/// `counter` between stages.
+///
+/// # Errors
+/// An [`ImplicitError`] for an unusable scene or a failing network; a
+/// pose that does not decode and an EPnP that finds none are results in
+/// the report, not errors.
+pub fn run(
+    model: &ValidatedModel<'_>,
+    scene: &Scene<'_>,
+    buffers: ImplicitBuffers<'_>,
+    mut counter: impl FnMut() -> u64,
+) -> Result<ImplicitReport, ImplicitError> {
+    let ImplicitBuffers { arena, crop, points, inliers } = buffers;
+    let t0 = counter();
+    let object = usize::try_from(scene.target.object).ok().filter(|&k| k < OBJECTS);
+    let object = object.ok_or(ImplicitError::Object(scene.target.object))?;
+    let (width, height) = (scene.camera.width as usize, scene.camera.height as usize);
+    roi::crop_bilinear(scene.image, width, height, 3, &scene.roi, ROI, crop).map_err(ImplicitError::Roi)?;
+    let input = model.input_mut(arena)?;
+    if input.len() != ROI * ROI * (3 + OBJECTS) {
+        return Err(ImplicitError::Shape);
+    }
+    for (pixel, rgb) in input.chunks_exact_mut(3 + OBJECTS).zip(crop.chunks_exact(3)) {
+        for (slot, &p) in pixel.iter_mut().zip(rgb) {
+            *slot = (i16::from(p) - 128) as i8;
+        }
+        for (k, slot) in pixel.iter_mut().skip(3).enumerate() {
+            *slot = if k == object { 127 } else { -128 };
+        }
+    }
+    let t1 = counter();
+
+    // The last layer that writes one of the three maps: what follows is
+    // the DP-PnP head.
+    let heads = [MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT].map(|o| POSE.output_at(o));
+    let last_map = POSE.layers().iter().rposition(|l| heads.contains(&l.output)).ok_or(ImplicitError::Shape)?;
+    let mut t2 = t1;
+    model.run_observed(arena, |i, _| {
+        if i == last_map {
+            t2 = counter();
+        }
+    })?;
+    let t3 = counter();
+
+    let rt_raw = model.output(arena, RT_OUTPUT)?;
+    let rt: [i8; 12] = rt_raw.try_into().map_err(|_| ImplicitError::Shape)?;
+    let q = model.output_quant(RT_OUTPUT);
+    let network = implicit::decode_pose(&rt.map(|v| q.dequantize(v)), &scene.roi, &scene.camera, scene.target.diameter);
+    let t4 = counter();
+
+    let (mask, xyz) = (model.output(arena, MASK_OUTPUT)?, model.output(arena, XYZ_OUTPUT)?);
+    let (mq, xq) = (model.output_quant(MASK_OUTPUT), model.output_quant(XYZ_OUTPUT));
+    let mut maps_crc = CRC32.digest();
+    for o in [MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT] {
+        digest_i8(&mut maps_crc, model.output(arena, o)?);
+    }
+    let deq = |q: TensorQuant| move |v| q.dequantize(v);
+    let maps = implicit::Maps { mask, xyz, cells: CELLS };
+    let n = implicit::correspondences(maps, deq(mq), deq(xq), &scene.roi, scene.target.half_extent, points)
+        .map_err(|_| ImplicitError::Shape)?;
+    let config = RansacConfig { threshold_px: (scene.roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
+    let (points, inliers) = (points.get(..n).unwrap_or(&[]), inliers.get_mut(..n).unwrap_or(&mut []));
+    let epnp = pnp::ransac(points, &scene.camera, &config, inliers);
+    let t5 = counter();
+
+    let d = |a: u64, b: u64| b.saturating_sub(a);
+    Ok(ImplicitReport {
+        maps_crc: maps_crc.finalize(),
+        rt,
+        network,
+        correspondences: n,
+        epnp,
+        counts: StageCounts { crop: d(t0, t1), maps: d(t1, t2), dp_pnp: d(t2, t3), decode: d(t3, t4), epnp: d(t4, t5) },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::boxed::Box;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// Heap buffers of the right sizes.
+    struct HostBuffers {
+        arena: Box<[i8; ARENA_LEN]>,
+        crop: Box<[u8; CROP_LEN]>,
+        points: Box<[Correspondence; POINTS]>,
+        inliers: Box<[bool; POINTS]>,
+    }
+
+    impl HostBuffers {
+        fn new() -> Self {
+            Self {
+                arena: vec![0; ARENA_LEN].into_boxed_slice().try_into().unwrap(),
+                crop: Box::new([0; CROP_LEN]),
+                points: Box::new([Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; POINTS]),
+                inliers: Box::new([false; POINTS]),
+            }
+        }
+
+        fn buffers(&mut self) -> ImplicitBuffers<'_> {
+            ImplicitBuffers {
+                arena: &mut self.arena,
+                crop: &mut self.crop,
+                points: &mut self.points,
+                inliers: &mut self.inliers,
+            }
+        }
+    }
+
+    const CAMERA: Camera = Camera { fx: 147.0, fy: 209.0, cx: 80.0, cy: 64.0, width: 160, height: 128 };
+
+    /// A scene file: a gradient frame with a bright square, a ROI on it.
+    fn scene_file(object: u32, roi: Roi) -> Vec<u8> {
+        let image: Vec<u8> = (0..160 * 128 * 3)
+            .map(|i| {
+                let (p, c) = (i / 3, i % 3);
+                let (x, y) = (p % 160, p / 160);
+                if (60..100).contains(&x) && (40..90).contains(&y) { 200 + 20 * c as u8 } else { (x + y) as u8 / 4 }
+            })
+            .collect();
+        let scene = Scene {
+            image: &image,
+            camera: CAMERA,
+            roi,
+            target: Target { object, diameter: 1.5, half_extent: [0.7, 0.5, 0.4] },
+        };
+        let mut bytes = scene.header().unwrap().to_vec();
+        bytes.extend_from_slice(&image);
+        bytes
+    }
+
+    fn shipped() -> &'static [u8] {
+        orbpose_weights::find(BLOB).expect("the shipped implicit-pose blob").bytes
+    }
+
+    #[test]
+    fn scene_files_round_trip_and_bad_ones_are_errors() {
+        let roi = Roi { cx: 80.0, cy: 65.0, side: 60.0 };
+        let bytes = scene_file(2, roi);
+        let scene = Scene::parse(&bytes).unwrap();
+        assert_eq!(scene.camera, CAMERA);
+        assert_eq!(scene.roi, roi);
+        assert_eq!(scene.target, Target { object: 2, diameter: 1.5, half_extent: [0.7, 0.5, 0.4] });
+        assert_eq!(scene.image, &bytes[SCENE_HEADER_LEN..]);
+        assert_eq!(Scene::parse(&bytes[..SCENE_HEADER_LEN - 1]).unwrap_err(), SceneError::Truncated);
+        assert_eq!(Scene::parse(&bytes[..bytes.len() - 1]).unwrap_err(), SceneError::ImageLength);
+        let mut bad = bytes.clone();
+        bad[0] ^= 1;
+        assert_eq!(Scene::parse(&bad).unwrap_err(), SceneError::Magic);
+        let wide = Scene { camera: Camera { width: 70_000, ..CAMERA }, ..scene };
+        assert!(wide.header().is_none());
+    }
+
+    #[test]
+    fn shipped_blob_runs_and_is_deterministic() {
+        let mut host = HostBuffers::new();
+        let model = validate(shipped(), host.arena.as_mut_slice()).unwrap();
+        let bytes = scene_file(0, Roi { cx: 80.0, cy: 65.0, side: 75.0 });
+        let scene = Scene::parse(&bytes).unwrap();
+        let mut ticks = 0;
+        let first = run(&model, &scene, host.buffers(), || {
+            ticks += 1;
+            ticks
+        })
+        .unwrap();
+        // One counter read per stage boundary, six in all.
+        assert_eq!(ticks, 6);
+        assert_eq!(first.counts, StageCounts { crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1 });
+        assert!(first.correspondences <= POINTS);
+        // The same scene gives the same report; another class does not.
+        let again = run(&model, &scene, host.buffers(), || 0).unwrap();
+        assert_eq!(ImplicitReport { counts: first.counts, ..again }, first);
+        let other = Scene::parse(&scene_file(1, scene.roi)).map(|s| run(&model, &s, host.buffers(), || 0));
+        assert_ne!(other.unwrap().unwrap().maps_crc, first.maps_crc);
+    }
+
+    #[test]
+    fn bad_scenes_and_blobs_are_errors() {
+        let mut host = HostBuffers::new();
+        assert!(matches!(validate(&[], host.arena.as_mut_slice()), Err(ImplicitError::Model(_))));
+        let model = validate(shipped(), host.arena.as_mut_slice()).unwrap();
+        let roi = Roi { cx: 80.0, cy: 65.0, side: 75.0 };
+        let bytes = scene_file(OBJECTS as u32, roi);
+        let scene = Scene::parse(&bytes).unwrap();
+        assert_eq!(run(&model, &scene, host.buffers(), || 0).unwrap_err(), ImplicitError::Object(3));
+        for side in [0.0, f32::NAN, -3.0] {
+            let bytes = scene_file(0, Roi { side, ..roi });
+            let scene = Scene::parse(&bytes).unwrap();
+            assert!(matches!(run(&model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))), "{side}");
+        }
+        // A camera whose size disagrees with the image.
+        let bytes = scene_file(0, roi);
+        let scene = Scene { camera: Camera { width: 100, ..CAMERA }, ..Scene::parse(&bytes).unwrap() };
+        assert!(matches!(run(&model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))));
+    }
+}
