@@ -60,7 +60,7 @@ fn int8_results() -> &'static Vec<InstanceResult> {
         let bytes = std::fs::read(weights("blobs/implicit-pose.blob")).expect("the shipped blob");
         let blob = AlignedBlob::new(&bytes);
         let arch = &orbpose_core::model::implicit::POSE;
-        evaluate(set, images, &Predictor::Int8 { arch, blob: &blob }, MIN_VISIBLE).expect("int8 evaluation")
+        evaluate(set, images, &Predictor::Int8 { arch, blob: &blob }, MIN_VISIBLE, None).expect("int8 evaluation")
     })
 }
 
@@ -91,7 +91,7 @@ fn mean_add_mm(
 fn int8_tracks_its_float_checkpoint() {
     let (set, images) = render();
     let net = load_float("implicit-pose", &weights("checkpoints/implicit-pose.safetensors")).expect("checkpoint");
-    let float = evaluate(set, images, &Predictor::Float(&net), MIN_VISIBLE).expect("float evaluation");
+    let float = evaluate(set, images, &Predictor::Float(&net), MIN_VISIBLE, None).expect("float evaluation");
     let int8 = int8_results();
     assert_eq!(float.len(), int8.len());
     let (rf, ri) = (report(set, &float, "float"), report(set, int8, "int8"));

@@ -222,8 +222,9 @@ impl DetectorConfig {
 /// Position of the centre heat-map logits in [`Arch::outputs`] of
 /// [`detector`].
 pub const HEATMAP_OUTPUT: usize = 0;
-/// Position of the box map: per cell, the centre offset in cells (x, y) and
-/// the log of the box width and height in cells.
+/// Position of the box map: per cell, the centre offset in cells (x, y)
+/// from the cell's centre and the log of the box width and height in cells
+/// ([`decode_box`]).
 pub const BOX_OUTPUT: usize = 1;
 /// Stride of the detector's output grid.
 pub const DETECTOR_STRIDE: usize = 8;
@@ -389,6 +390,114 @@ pub fn correspondences<T: Copy>(
     Ok(count)
 }
 
+/// One detection: an object class, its heat-map logit and its box (pixels
+/// of the detector's input, `x1`, `y1` exclusive as the ground truth's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Detection {
+    /// The class (heat-map channel).
+    pub object: usize,
+    /// The heat-map logit at its peak.
+    pub score: f32,
+    /// `[x0, y0, x1, y1]`, pixels.
+    pub bbox: [f32; 4],
+}
+
+/// The box that the box map's four values `b` at cell `(row, col)` of a
+/// grid of stride `stride` stand for: centre at `((col + ½ + b₀)·stride,
+/// (row + ½ + b₁)·stride)`, width `stride·e^{b₂}`, height `stride·e^{b₃}`
+/// (the log sizes are clamped to ±8: a box is never infinite).
+#[must_use]
+pub fn decode_box(b: [f32; 4], row: usize, col: usize, stride: usize) -> [f32; 4] {
+    let s = stride as f32;
+    let cx = (col as f32 + 0.5 + b[0]) * s;
+    let cy = (row as f32 + 0.5 + b[1]) * s;
+    let w = s * libm::expf(b[2].clamp(-8.0, 8.0));
+    let h = s * libm::expf(b[3].clamp(-8.0, 8.0));
+    [cx - 0.5 * w, cy - 0.5 * h, cx + 0.5 * w, cy + 0.5 * h]
+}
+
+/// The detector's output maps: `heat` (`rows × cols × objects`, NHWC) and
+/// `boxes` (`rows × cols × 4`).
+#[derive(Debug, Clone, Copy)]
+pub struct DetectorMaps<'a, T> {
+    /// Centre heat-map logits.
+    pub heat: &'a [T],
+    /// The box map.
+    pub boxes: &'a [T],
+    /// Grid rows.
+    pub rows: usize,
+    /// Grid columns.
+    pub cols: usize,
+    /// Classes.
+    pub objects: usize,
+}
+
+/// CenterNet's decode: every cell whose logit (read through `heat_value`)
+/// exceeds `threshold` and is a maximum of its 3×3 neighbourhood in its
+/// class (ties go to the first cell in row-major order) is a detection,
+/// with the box [`decode_box`] reads there (through `box_value`). The
+/// highest-scoring `out.len()` go to `out`, best first; returns how many.
+///
+/// # Errors
+/// [`DecodeError::Shape`] if the maps are not `rows × cols × objects` and
+/// `rows × cols × 4`.
+pub fn detections<T: Copy>(
+    maps: DetectorMaps<'_, T>,
+    heat_value: impl Fn(T) -> f32,
+    box_value: impl Fn(T) -> f32,
+    threshold: f32,
+    out: &mut [Detection],
+) -> Result<usize, DecodeError> {
+    let DetectorMaps { heat, boxes, rows, cols, objects } = maps;
+    let cells = rows.checked_mul(cols).ok_or(DecodeError::Shape)?;
+    if heat.len() != cells.checked_mul(objects).ok_or(DecodeError::Shape)? || boxes.len() != 4 * cells {
+        return Err(DecodeError::Shape);
+    }
+    let at = |r: usize, c: usize, k: usize| heat.get((r * cols + c) * objects + k).map(|&v| heat_value(v));
+    let mut count = 0;
+    for (cell, b) in boxes.chunks_exact(4).enumerate() {
+        let (r, c) = (cell / cols, cell % cols);
+        for k in 0..objects {
+            let Some(v) = at(r, c, k).filter(|&v| v > threshold) else { continue };
+            let mut peak = true;
+            for (dr, dc) in [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)] {
+                let (Some(nr), Some(nc)) = (r.checked_add_signed(dr), c.checked_add_signed(dc)) else { continue };
+                if nr >= rows || nc >= cols {
+                    continue;
+                }
+                let Some(n) = at(nr, nc, k) else { continue };
+                // Earlier cells win ties, so a plateau has one peak.
+                let before = (dr, dc) < (0, 0);
+                if n > v || (before && n == v) {
+                    peak = false;
+                }
+            }
+            if !peak {
+                continue;
+            }
+            let mut values = [0.0f32; 4];
+            for (slot, &q) in values.iter_mut().zip(b) {
+                *slot = box_value(q);
+            }
+            let d = Detection { object: k, score: v, bbox: decode_box(values, r, c, DETECTOR_STRIDE) };
+            // Insert into the sorted prefix; the lowest falls off a full buffer.
+            let pos = out.get(..count).map_or(0, |kept| kept.iter().take_while(|e| e.score >= v).count());
+            if pos < out.len() {
+                let end = (count + 1).min(out.len());
+                if let Some(tail) = out.get_mut(pos..end) {
+                    tail.rotate_right(1);
+                    if let Some(first) = tail.first_mut() {
+                        *first = d;
+                    }
+                }
+                count = end;
+            }
+        }
+    }
+    Ok(count)
+}
+
 const _: () = assert!(POSE.check().is_ok(), "implicit pose description is malformed");
 const _: () = assert!(POSE_BILINEAR.check().is_ok(), "bilinear pose description is malformed");
 const _: () = assert!(POSE_PLAIN_RT.check().is_ok(), "plain-RT pose description is malformed");
@@ -526,5 +635,50 @@ mod tests {
             let r = correspondences(Maps { mask: m, xyz: x, cells: 2 }, |v| v, |v| v, &roi, [1.0; 3], &mut out[..buf]);
             assert_eq!(r, Err(DecodeError::Shape));
         }
+    }
+
+    #[test]
+    fn boxes_decode_from_cell_offsets_and_log_sizes() {
+        let b = decode_box([0.0, 0.0, 0.0, 0.0], 0, 0, 8);
+        assert_eq!(b, [0.0, 0.0, 8.0, 8.0]);
+        let b = decode_box([0.25, -0.5, 2f32.ln(), 0.5f32.ln()], 3, 4, 8);
+        // centre (4.75 · 8, 3 · 8) = (38, 24); 16 × 4.
+        for (a, e) in b.iter().zip([30.0, 22.0, 46.0, 26.0]) {
+            assert!((a - e).abs() < 1e-4, "{b:?}");
+        }
+        assert!(decode_box([0.0, 0.0, f32::INFINITY, 100.0], 0, 0, 8).iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn detections_are_the_peaks_best_first() {
+        // 3 rows × 4 columns, 2 classes.
+        let (rows, cols, objects) = (3, 4, 2);
+        let mut heat = [-5.0f32; 24];
+        let set = |heat: &mut [f32; 24], r: usize, c: usize, k: usize, v: f32| heat[(r * cols + c) * objects + k] = v;
+        set(&mut heat, 0, 0, 0, 2.0); // a peak of class 0
+        set(&mut heat, 1, 1, 0, 1.0); // its neighbour: not a peak
+        set(&mut heat, 2, 3, 0, 3.0); // the best
+        set(&mut heat, 1, 2, 1, 0.5); // a plateau of class 1: the first cell wins
+        set(&mut heat, 1, 3, 1, 0.5);
+        set(&mut heat, 0, 3, 1, -1.0); // below the threshold
+        let mut boxes = [0.0f32; 48];
+        boxes[4 * (2 * cols + 3) + 2] = 1f32.ln() + 1.0; // wider box at (2, 3)
+        let maps = DetectorMaps { heat: &heat, boxes: &boxes, rows, cols, objects };
+        let mut out = [Detection { object: 9, score: 0.0, bbox: [0.0; 4] }; 5];
+        let n = detections(maps, |v| v, |v| v, 0.0, &mut out).unwrap();
+        assert_eq!(n, 3);
+        let found: std::vec::Vec<(usize, f32)> = out[..n].iter().map(|d| (d.object, d.score)).collect();
+        assert_eq!(found, [(0, 3.0), (0, 2.0), (1, 0.5)]);
+        assert_eq!(out[2].bbox, decode_box([0.0; 4], 1, 2, DETECTOR_STRIDE));
+        let w = out[0].bbox[2] - out[0].bbox[0];
+        assert!((w - 8.0 * 1f32.exp()).abs() < 1e-4, "{:?}", out[0]);
+        // A short buffer keeps the best.
+        let n = detections(maps, |v| v, |v| v, 0.0, &mut out[..2]).unwrap();
+        assert_eq!((n, out[0].score, out[1].score), (2, 3.0, 2.0));
+        // Shapes.
+        let bad = DetectorMaps { rows: 4, ..maps };
+        assert_eq!(detections(bad, |v| v, |v| v, 0.0, &mut out), Err(DecodeError::Shape));
+        let bad = DetectorMaps { boxes: &boxes[..47], ..maps };
+        assert_eq!(detections(bad, |v| v, |v| v, 0.0, &mut out), Err(DecodeError::Shape));
     }
 }

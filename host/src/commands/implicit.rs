@@ -4,8 +4,11 @@
 
 use std::path::PathBuf;
 
+use serde_json::{Value, json};
+
 use crate::eval::pipeline::{PoseInputArgs, load_float};
 use crate::implicit::data::GtSet;
+use crate::implicit::detect;
 use crate::implicit::eval::{Predictor, evaluate, report};
 use crate::inspect;
 use crate::parity::AlignedBlob;
@@ -34,6 +37,13 @@ pub struct ImplicitEvalArgs {
     /// Instances less visible than this are left out.
     #[arg(long, default_value_t = 0.1)]
     pub min_visible: f32,
+    /// Crop from this detector's boxes (float checkpoint) instead of the
+    /// ground-truth ones, and report its AP.
+    #[arg(long, conflicts_with = "detector_blob")]
+    pub detector: Option<PathBuf>,
+    /// The same with an int8 detector blob.
+    #[arg(long)]
+    pub detector_blob: Option<PathBuf>,
     /// Print the JSON report (else a summary).
     #[arg(long)]
     pub json: bool,
@@ -44,30 +54,77 @@ pub fn inputs(set: &GtSet, pose_input: &PoseInputArgs) -> Result<Vec<Vec<u8>>, S
     pose_input.input.images(&set.images, pose_input.fusion_net()?.as_ref())
 }
 
+/// Reads a blob and the description it names.
+fn read_blob(path: &std::path::Path) -> Result<(AlignedBlob, &'static orbpose_core::model::Arch), String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let blob = AlignedBlob::new(&bytes);
+    let header = orbpose_core::model::blob::parse_header(blob.bytes()).map_err(|e| format!("blob refused: {e}"))?;
+    let arch = orbpose_core::model::find(header.arch_hash).ok_or("the blob is for no known description")?;
+    Ok((blob, arch))
+}
+
+/// One box per instance (`None`: missed) and the detector's AP report.
+type Detected = (Vec<Option<[f32; 4]>>, Value);
+
+/// The detector's boxes per instance and its AP report, if one was given.
+fn detected(a: &ImplicitEvalArgs, set: &GtSet, images: &[Vec<u8>]) -> Result<Option<Detected>, String> {
+    let detections = if let Some(path) = &a.detector_blob {
+        let (blob, arch) = read_blob(path)?;
+        detect::detect_all(&detect::Detector::Int8 { arch, blob: &blob }, images)?
+    } else if let Some(path) = &a.detector {
+        let net = load_float("implicit-detect", path)?;
+        detect::detect_all(&detect::Detector::Float(&net), images)?
+    } else {
+        return Ok(None);
+    };
+    let mut r = detect::report(set, &detections, a.min_visible);
+    r["precision"] = json!(if a.detector_blob.is_some() { "int8" } else { "float" });
+    Ok(Some((detect::matched_boxes(set, &detections), r)))
+}
+
 /// Runs `orbpose eval-implicit`.
 pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
     let set = GtSet::load(&a.data, a.limit)?;
     let images = inputs(&set, &a.pose_input)?;
+    let detection = detected(a, &set, &images)?;
+    let boxes = detection.as_ref().map(|(b, _)| &b[..]);
     let (results, precision) = if let Some(path) = &a.blob {
-        let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-        let blob = AlignedBlob::new(&bytes);
-        let header = orbpose_core::model::blob::parse_header(blob.bytes()).map_err(|e| format!("blob refused: {e}"))?;
-        let arch = orbpose_core::model::find(header.arch_hash).ok_or("the blob is for no known description")?;
-        (evaluate(&set, &images, &Predictor::Int8 { arch, blob: &blob }, a.min_visible)?, "int8")
+        let (blob, arch) = read_blob(path)?;
+        (evaluate(&set, &images, &Predictor::Int8 { arch, blob: &blob }, a.min_visible, boxes)?, "int8")
     } else {
         let path = a.checkpoint.as_ref().ok_or("give --checkpoint or --blob")?;
         inspect::arch_by_name(&a.model).ok_or_else(|| format!("unknown model `{}`", a.model))?;
         let net = load_float(&a.model, path)?;
-        (evaluate(&set, &images, &Predictor::Float(&net), a.min_visible)?, "float")
+        (evaluate(&set, &images, &Predictor::Float(&net), a.min_visible, boxes)?, "float")
     };
-    let r = report(&set, &results, precision);
+    let mut r = report(&set, &results, precision);
+    if let Some((_, d)) = detection {
+        r["rois"] = json!("the detector's boxes (best of the class at IoU >= 0.5), zoom 1.5; a miss counts wrong");
+        r["detection"] = d;
+    }
     if a.json {
         println!("{r:#}");
         return Ok(());
     }
+    if let Some(d) = r.get("detection") {
+        println!(
+            "detector ({}): mAP50 {:.3}",
+            d["precision"].as_str().unwrap_or(""),
+            d["map50"].as_f64().unwrap_or(0.0)
+        );
+        for o in d["per_object"].as_array().into_iter().flatten() {
+            println!(
+                "    {:<16} AP50 {:.3} of {}",
+                o["object"].as_str().unwrap_or(""),
+                o["ap50"].as_f64().unwrap_or(0.0),
+                o["instances"]
+            );
+        }
+    }
     println!(
-        "{} instances ({precision}; ROIs from the ground-truth boxes): mask IoU {:.3}, XYZ error {:.1} mm; ADD(-S) at 0.1 d:",
+        "{} instances ({precision}; ROIs: {}): mask IoU {:.3}, XYZ error {:.1} mm; ADD(-S) at 0.1 d:",
         r["instances"],
+        r["rois"].as_str().unwrap_or(""),
         r["mean_mask_iou"].as_f64().unwrap_or(f64::NAN),
         r["mean_xyz_error_mm"].as_f64().unwrap_or(f64::NAN)
     );

@@ -12,9 +12,10 @@ use crate::train::{self, TrainOptions, data::Dataset};
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
     /// `fusion` (self-supervised), `pose` (needs `--fusion`, unless
-    /// `--input` is visible or infrared) or `implicit-pose` (the
+    /// `--input` is visible or infrared), `implicit-pose` (the
     /// implicit-pose family's pose network on crops of a folder rendered
-    /// with `--ground-truth`; `--fusion` as for `pose`).
+    /// with `--ground-truth`; `--fusion` as for `pose`) or `implicit-detect`
+    /// (its detector on the whole frames of such a folder).
     #[arg(long)]
     pub stage: String,
     /// Rendered training folder (labels.csv, visible/, infrared/); repeat
@@ -88,7 +89,8 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
         "fusion" => true,
         "pose" => false,
         "implicit-pose" => return run_implicit(a),
-        other => return Err(format!("unknown stage `{other}` (fusion, pose or implicit-pose)")),
+        "implicit-detect" => return run_detector(a),
+        other => return Err(format!("unknown stage `{other}` (fusion, pose, implicit-pose or implicit-detect)")),
     };
     let name = a.model.as_deref().unwrap_or(if fusion_stage { "vipe-fusion" } else { "vipe-pose" });
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
@@ -135,15 +137,35 @@ fn print_report(name: &str, report: &train::TrainReport, a: &TrainArgs) {
     );
 }
 
+/// The one ground-truth folder of an implicit-family stage.
+fn gt_folder(a: &TrainArgs) -> Result<crate::implicit::data::GtSet, String> {
+    let [dir] = &a.data[..] else {
+        return Err(format!("the {} stage trains on one --data folder", a.stage));
+    };
+    crate::implicit::data::GtSet::load(dir, a.limit)
+}
+
+/// `--stage implicit-detect`.
+fn run_detector(a: &TrainArgs) -> Result<(), String> {
+    use crate::implicit::detect;
+    let name = a.model.as_deref().unwrap_or("implicit-detect");
+    let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
+    let set = gt_folder(a)?;
+    let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
+    let opts = options(a, 1e-3)?;
+    eprintln!("{name}: {} pairs, {} instances from {}", set.pairs.len(), set.instances.len(), a.data[0].display());
+    let report = detect::train_detector(arch, &set, &images, &opts, &detect::DetectTrainConfig::DEFAULT)?.1;
+    print_report(name, &report, a);
+    Ok(())
+}
+
 /// `--stage implicit-pose`.
 fn run_implicit(a: &TrainArgs) -> Result<(), String> {
-    use crate::implicit::{data::GtSet, train as implicit_train};
+    use crate::implicit::train as implicit_train;
     let name = a.model.as_deref().unwrap_or("implicit-pose");
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
-    let [dir] = &a.data[..] else {
-        return Err("the implicit-pose stage trains on one --data folder".into());
-    };
-    let set = GtSet::load(dir, a.limit)?;
+    let set = gt_folder(a)?;
+    let dir = &a.data[0];
     let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
     let opts = options(a, 1e-3)?;
     let cfg = implicit_train::PoseTrainConfig {

@@ -82,6 +82,9 @@ pub struct InstanceResult {
     /// Mean distance of the XYZ estimate from the truth on the instance's
     /// cells, metres (not canonicalised: large for the symmetric object).
     pub xyz_error_m: f64,
+    /// Whether it had a box to crop (always, with the ground-truth boxes; a
+    /// detector may miss it, and then nothing else here is measured).
+    pub detected: bool,
 }
 
 /// Mask IoU and mean XYZ error (metres) of `out` against `sample`.
@@ -121,27 +124,34 @@ fn core_camera(set: &GtSet) -> Camera {
 }
 
 /// Runs `predictor` on every instance at least `min_visible` visible, with
-/// `images` the pairs' RGB inputs (fused, or visible).
+/// `images` the pairs' RGB inputs (fused, or visible), on crops of the
+/// ground-truth visible boxes or, given `boxes` (one per instance of the
+/// set, `None` for a miss), of those.
 pub fn evaluate(
     set: &GtSet,
     images: &[Vec<u8>],
     predictor: &Predictor<'_>,
     min_visible: f32,
+    boxes: Option<&[Option<[f32; 4]>]>,
 ) -> Result<Vec<InstanceResult>> {
     let arch = predictor.arch();
     let input = arch.shape(arch.input());
     let cells = arch.shape(arch.outputs()[MASK_OUTPUT]).h;
     let objects = input.c - 3;
     match predictor {
-        Predictor::Float(net) => evaluate_with(set, images, input.h, cells, min_visible, |_, sample, object| {
-            float_outputs(net, &roi_input(&sample.image, object, objects), 1)?.pop().ok_or_else(|| "no output".into())
-        }),
+        Predictor::Float(net) => {
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, |_, sample, object| {
+                float_outputs(net, &roi_input(&sample.image, object, objects), 1)?
+                    .pop()
+                    .ok_or_else(|| "no output".into())
+            })
+        }
         Predictor::Int8 { arch, blob } => {
             // Validated once (it runs the model on a zero input), then run per crop.
             let mut arena = vec![0i8; orbpose_core::model::Plan::new(arch).arena_len()];
             let model =
                 ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("blob refused: {e}"))?;
-            evaluate_with(set, images, input.h, cells, min_visible, |_, sample, object| {
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, |_, sample, object| {
                 int8_outputs(&model, &mut arena, &roi_input(&sample.image, object, objects))
             })
         }
@@ -153,17 +163,40 @@ pub fn evaluate(
 pub fn evaluate_with(
     set: &GtSet,
     images: &[Vec<u8>],
-    size: usize,
-    cells: usize,
+    (size, cells): (usize, usize),
     min_visible: f32,
+    boxes: Option<&[Option<[f32; 4]>]>,
     mut predict: impl FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>,
 ) -> Result<Vec<InstanceResult>> {
     let camera = core_camera(set);
     let mut results = Vec::new();
+    if boxes.is_some_and(|b| b.len() != set.instances.len()) {
+        return Err("one box (or miss) per instance is needed".into());
+    }
     for i in trainable(set, min_visible) {
         let inst = &set.instances[i];
         let model = &set.objects[inst.object];
-        let [x0, y0, x1, y1] = inst.visible_box.ok_or("instance without a box")?;
+        let mut truth = RigidPose { rotation: inst.rotation, translation: inst.translation };
+        if model.symmetric {
+            truth.rotation = canonical_rotation(&inst.rotation, inst.translation);
+        }
+        let chosen = match boxes {
+            None => Some(inst.visible_box.ok_or("instance without a box")?),
+            Some(b) => b[i],
+        };
+        let Some([x0, y0, x1, y1]) = chosen else {
+            results.push(InstanceResult {
+                instance: i,
+                truth,
+                network: None,
+                epnp: None,
+                correspondences: 0,
+                mask_iou: 0.0,
+                xyz_error_m: 0.0,
+                detected: false,
+            });
+            continue;
+        };
         let roi = Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(|e| e.to_string())?;
         let sample = roi_sample(set, i, roi, &images[inst.pair], size)?;
         let out = predict(i, &sample, inst.object)?;
@@ -174,10 +207,6 @@ pub fn evaluate_with(
         // own resolution.
         let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
         let epnp = pnp::ransac(&points, &camera, &config, &mut inliers).ok().map(|s| s.pose);
-        let mut truth = RigidPose { rotation: inst.rotation, translation: inst.translation };
-        if model.symmetric {
-            truth.rotation = canonical_rotation(&inst.rotation, inst.translation);
-        }
         let (mask_iou, xyz_error_m) = map_errors(&out, &sample, model.half_extent);
         results.push(InstanceResult {
             instance: i,
@@ -187,6 +216,7 @@ pub fn evaluate_with(
             correspondences: points.len(),
             mask_iou,
             xyz_error_m,
+            detected: true,
         });
     }
     Ok(results)
@@ -226,7 +256,9 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
 /// all instances and the occluded ones (under 80 % visible).
 #[must_use]
 pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value {
-    let mean = |f: fn(&InstanceResult) -> f64| results.iter().map(f).sum::<f64>() / results.len().max(1) as f64;
+    let detected: Vec<&InstanceResult> = results.iter().filter(|r| r.detected).collect();
+    let mean =
+        |f: fn(&InstanceResult) -> f64| detected.iter().map(|r| f(r)).sum::<f64>() / detected.len().max(1) as f64;
     let occluded: Vec<InstanceResult> =
         results.iter().filter(|r| set.instances[r.instance].visible_fraction < 0.8).cloned().collect();
     json!({
@@ -241,6 +273,7 @@ pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value
             "network": scores(set, &occluded, |r| r.network),
             "epnp": scores(set, &occluded, |r| r.epnp),
         },
+        "detected": detected.len(),
         "mean_correspondences": mean(|r| r.correspondences as f64),
         "mean_mask_iou": mean(|r| r.mask_iou),
         "mean_xyz_error_mm": mean(|r| 1000.0 * r.xyz_error_m),
@@ -259,7 +292,13 @@ mod tests {
 
     /// Three multi-object scenes rendered at 640×512 and stored at 160×128
     /// (the network grid), loaded, with their visible images as inputs.
-    fn rendered_set() -> (GtSet, Vec<Vec<u8>>) {
+    /// (Rendered once per test process: the tests share it.)
+    fn rendered_set() -> &'static (GtSet, Vec<Vec<u8>>) {
+        static SET: std::sync::OnceLock<(GtSet, Vec<Vec<u8>>)> = std::sync::OnceLock::new();
+        SET.get_or_init(render_set)
+    }
+
+    fn render_set() -> (GtSet, Vec<Vec<u8>>) {
         let dir = std::env::temp_dir().join(format!("orbpose-implicit-eval-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let settings = RenderSettings { supersample: 1, ..Default::default() };
@@ -296,9 +335,9 @@ mod tests {
     #[test]
     fn perfect_outputs_score_every_instance_correct() {
         let (set, images) = rendered_set();
-        let results = evaluate_with(&set, &images, ROI, ROI / 2, 0.3, |i, s, _| Ok(oracle(&set, i, s))).unwrap();
+        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| Ok(oracle(set, i, s))).unwrap();
         assert!(results.len() >= 4, "{} instances", results.len());
-        let r = report(&set, &results, "oracle");
+        let r = report(set, &results, "oracle");
         assert_eq!(r["network"]["recall"].as_f64(), Some(1.0), "{r:#}");
         assert_eq!(r["mean_mask_iou"].as_f64(), Some(1.0));
         assert!(r["mean_xyz_error_mm"].as_f64().unwrap() < 1e-3, "{r:#}");
@@ -309,15 +348,63 @@ mod tests {
         let epnp = r["epnp"]["recall"].as_f64().unwrap();
         assert!(epnp >= 8.0 / 9.0 - 1e-9, "EPnP recall {epnp}: {r:#}");
         // And a wrong rotation is caught.
-        let flipped = evaluate_with(&set, &images, ROI, ROI / 2, 0.3, |i, s, _| {
-            let mut o = oracle(&set, i, s);
+        let flipped = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| {
+            let mut o = oracle(set, i, s);
             for v in o.rt.iter_mut().take(6) {
                 *v = -*v;
             }
             Ok(o)
         })
         .unwrap();
-        let r = report(&set, &flipped, "flipped");
+        let r = report(set, &flipped, "flipped");
         assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
+    }
+
+    /// The detection report and the box matching agree with the truth:
+    /// detections at the true boxes give AP 1 and crop every instance as
+    /// the ground truth does; shifted ones count as misses.
+    #[test]
+    fn perfect_detections_score_ap_one_and_match_every_instance() {
+        use super::super::detect::{matched_boxes, report as detection_report};
+        use orbpose_core::model::implicit::Detection;
+        let (set, images) = rendered_set();
+        let detections: Vec<Vec<Detection>> = (0..set.pairs.len())
+            .map(|p| {
+                let mine = set.instances.iter().filter(|i| i.pair == p);
+                mine.filter_map(|i| Some(Detection { object: i.object, score: 1.0, bbox: i.visible_box? })).collect()
+            })
+            .collect();
+        let r = detection_report(set, &detections, 0.1);
+        for o in r["per_object"].as_array().unwrap() {
+            if o["instances"].as_u64().unwrap() > 0 {
+                assert_eq!(o["ap50"].as_f64(), Some(1.0), "{r:#}");
+            }
+        }
+        let boxes = matched_boxes(set, &detections);
+        let truth: Vec<Option<[f32; 4]>> = set.instances.iter().map(|i| i.visible_box).collect();
+        assert_eq!(boxes, truth);
+        let oracle_run = |boxes: Option<&[Option<[f32; 4]>]>| {
+            let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, boxes, |i, s, _| Ok(oracle(set, i, s)));
+            report(set, &results.unwrap(), "oracle")
+        };
+        assert_eq!(oracle_run(Some(&boxes))["network"], oracle_run(None)["network"]);
+        // Boxes moved by their own width overlap nothing: every instance is missed.
+        let moved: Vec<Vec<Detection>> = detections
+            .iter()
+            .map(|d| {
+                d.iter()
+                    .map(|d| {
+                        let w = d.bbox[2] - d.bbox[0];
+                        Detection { bbox: [d.bbox[0] + w, d.bbox[1], d.bbox[2] + w, d.bbox[3]], ..*d }
+                    })
+                    .collect()
+            })
+            .collect();
+        let missed = matched_boxes(set, &moved);
+        assert!(missed.iter().all(Option::is_none));
+        let r = oracle_run(Some(&missed));
+        assert_eq!((r["network"]["recall"].as_f64(), r["detected"].as_u64()), (Some(0.0), Some(0)), "{r:#}");
+        let ap = detection_report(set, &moved, 0.1)["map50"].as_f64().unwrap();
+        assert_eq!(ap, 0.0);
     }
 }
