@@ -37,6 +37,9 @@ enum Command {
     ///
     /// Checkpoints after every epoch; `--resume` continues a stopped run.
     Train(orbpose_host::commands::train::TrainArgs),
+    /// Average checkpoints of one network (the last epochs of a run, kept
+    /// by `train --keep-epochs`) into one.
+    Average(orbpose_host::commands::train::AverageArgs),
     /// The main job: the shipped int8 weights on the shipped sample pairs,
     /// estimated pose beside the truth.
     Demo(orbpose_host::commands::eval::DemoArgs),
@@ -77,6 +80,7 @@ fn main() -> ExitCode {
         Command::Render(args) => orbpose_host::render::cli::run(&args),
         Command::Quantize(args) => report("quantize", orbpose_host::commands::quantize::run(&args)),
         Command::Train(args) => report("train", orbpose_host::commands::train::run(&args)),
+        Command::Average(args) => report("average", orbpose_host::commands::train::average(&args)),
         Command::Inspect { blob, json } => run_inspect(&blob, json),
         Command::Run(args) => report("run", orbpose_host::commands::run::run(&args)),
         Command::Parity(args) => report("parity", orbpose_host::commands::parity::run(&args)),

@@ -59,6 +59,40 @@ pub struct TrainArgs {
     /// is 1,0.05,0.05,0.05.
     #[arg(long, default_value = "1,0.05,0.05,0.05")]
     pub loss_weights: String,
+    /// Also keep every epoch's checkpoint as `<out stem>.eNN.safetensors`
+    /// (for `orbpose average`).
+    #[arg(long)]
+    pub keep_epochs: bool,
+}
+
+/// Options of `orbpose average`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AverageArgs {
+    /// Checkpoints of one network, e.g. the last epochs of a run kept by
+    /// `train --keep-epochs`.
+    #[arg(required = true, num_args = 2..)]
+    pub checkpoints: Vec<PathBuf>,
+    /// The averaged checkpoint to write (sidecar `.json` beside it).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `orbpose average`: the mean of the checkpoints, with a sidecar that
+/// names them and copies the last one's training record.
+pub fn average(a: &AverageArgs) -> Result<(), String> {
+    train::average(&a.checkpoints, &a.out)?;
+    let last = a.checkpoints.last().map(|p| p.with_extension("json"));
+    let mut sidecar = last
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .unwrap_or_else(|| serde_json::json!({}));
+    sidecar["averaged_from"] =
+        serde_json::json!(a.checkpoints.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
+    sidecar["average_command"] = serde_json::json!(std::env::args().collect::<Vec<_>>().join(" "));
+    let path = a.out.with_extension("json");
+    std::fs::write(&path, format!("{sidecar:#}\n")).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    println!("averaged {} checkpoints into {}", a.checkpoints.len(), a.out.display());
+    Ok(())
 }
 
 /// `--loss-weights` as the pose network's weights (λ1, the detector's box
@@ -124,6 +158,7 @@ fn options(a: &TrainArgs, default_lr: f64) -> Result<TrainOptions, String> {
         checkpoint: a.out.clone(),
         progress: true,
         position_weight: a.position_weight,
+        keep_epochs: a.keep_epochs,
     })
 }
 

@@ -64,6 +64,52 @@ pub struct TrainOptions {
     /// Pose stage: weight `λ` of the position terms,
     /// `L = λ·(MSE(XY) + MSE(Z)) + ξ·CE`; the paper's loss is `λ = 1`.
     pub position_weight: f64,
+    /// Also keep each epoch's checkpoint beside `checkpoint`, as
+    /// `<stem>.eNN.safetensors` (and its sidecar), for [`average`].
+    pub keep_epochs: bool,
+}
+
+/// Where [`TrainOptions::keep_epochs`] keeps epoch `epoch`'s checkpoint.
+#[must_use]
+pub fn epoch_checkpoint(checkpoint: &Path, epoch: usize) -> PathBuf {
+    let stem = checkpoint.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    checkpoint.with_file_name(format!("{stem}.e{epoch:02}.safetensors"))
+}
+
+/// The element-wise mean of checkpoints of one network (the same tensor
+/// names and shapes), written to `out`: averaging the weights of the last
+/// epochs of one run (Izmailov et al. 2018, "Averaging Weights Leads to
+/// Wider Optima") smooths the epoch-to-epoch wander of a constant learning
+/// rate. Batch-norm statistics are averaged with the weights.
+pub fn average(inputs: &[PathBuf], out: &Path) -> Result<()> {
+    let load = |p: &PathBuf| {
+        candle_core::safetensors::load(p, &Device::Cpu).map_err(|e| format!("cannot read {}: {e}", p.display()))
+    };
+    let (first, rest) = inputs.split_first().ok_or("nothing to average")?;
+    let mut sum = load(first)?;
+    for p in rest {
+        let next = load(p)?;
+        if next.len() != sum.len() {
+            return Err(format!("{} has {} tensors, {} has {}", p.display(), next.len(), first.display(), sum.len()));
+        }
+        for (name, acc) in &mut sum {
+            let t = next.get(name).ok_or_else(|| format!("{} has no tensor `{name}`", p.display()))?;
+            if t.dims() != acc.dims() {
+                return Err(format!(
+                    "`{name}` is {:?} in {} and {:?} in {}",
+                    t.dims(),
+                    p.display(),
+                    acc.dims(),
+                    first.display()
+                ));
+            }
+            *acc = c(acc.add(t))?;
+        }
+    }
+    let n = inputs.len() as f64;
+    let mean: std::collections::HashMap<String, Tensor> =
+        sum.into_iter().map(|(k, t)| Ok((k, c(t / n)?))).collect::<Result<_>>()?;
+    c(candle_core::safetensors::save(&mean, out))
 }
 
 /// What a stage did.
@@ -218,6 +264,11 @@ pub(crate) fn run_epochs(
         losses.push(mean);
         c(net.save(varmap, &opts.checkpoint))?;
         write_sidecar(opts, stage, &losses, json!({ "lr": lr }))?;
+        if opts.keep_epochs {
+            let kept = epoch_checkpoint(&opts.checkpoint, epoch + 1);
+            std::fs::copy(&opts.checkpoint, &kept).map_err(|e| format!("cannot write {}: {e}", kept.display()))?;
+            std::fs::copy(sidecar_path(&opts.checkpoint), sidecar_path(&kept)).map_err(|e| e.to_string())?;
+        }
         if opts.progress {
             eprintln!(
                 "{stage} epoch {}/{}: loss {mean:.5} (lr {lr:.2e}, {:.0} s)",
@@ -349,4 +400,50 @@ pub fn train_pose(
         c((mse_xy + mse_z).and_then(|l| l * opts.position_weight).and_then(|l| l + (ce * XI)?))
     })?;
     Ok((net, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    #[test]
+    fn epoch_checkpoints_are_named_beside_the_run() {
+        let p = epoch_checkpoint(Path::new("/w/pose.safetensors"), 7);
+        assert_eq!(p, Path::new("/w/pose.e07.safetensors"));
+        assert_eq!(sidecar_path(&p), Path::new("/w/pose.e07.json"));
+    }
+
+    #[test]
+    fn average_is_the_element_wise_mean_and_refuses_other_networks() {
+        let dir = std::env::temp_dir().join(format!("orbpose-average-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let d = Device::Cpu;
+        let save = |name: &str, a: &[f32], b: f32| {
+            let mut m = HashMap::new();
+            m.insert("w".to_string(), Tensor::new(a, &d).unwrap());
+            m.insert("bn.mean".to_string(), Tensor::new(&[b], &d).unwrap());
+            let p = dir.join(name);
+            candle_core::safetensors::save(&m, &p).unwrap();
+            p
+        };
+        let (a, b, c3) = (save("a", &[1.0, 2.0], 0.0), save("b", &[3.0, -2.0], 1.0), save("c", &[2.0, 3.0], 2.0));
+        let out = dir.join("mean.safetensors");
+        average(&[a.clone(), b.clone(), c3], &out).unwrap();
+        let m = candle_core::safetensors::load(&out, &d).unwrap();
+        assert_eq!(m["w"].to_vec1::<f32>().unwrap(), vec![2.0, 1.0]);
+        assert_eq!(m["bn.mean"].to_vec1::<f32>().unwrap(), vec![1.0]);
+        // Another shape, another name, a missing file: errors.
+        let wide = save("wide", &[1.0, 2.0, 3.0], 0.0);
+        assert!(average(&[a.clone(), wide], &out).unwrap_err().contains("`w`"));
+        let mut other = HashMap::new();
+        other.insert("v".to_string(), Tensor::new(&[1f32, 2.0], &d).unwrap());
+        other.insert("bn.mean".to_string(), Tensor::new(&[0f32], &d).unwrap());
+        let renamed = dir.join("renamed");
+        candle_core::safetensors::save(&other, &renamed).unwrap();
+        assert!(average(&[a.clone(), renamed], &out).unwrap_err().contains("no tensor `w`"));
+        assert!(average(&[a, dir.join("missing")], &out).unwrap_err().contains("cannot read"));
+        assert!(average(&[], &out).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
