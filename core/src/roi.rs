@@ -49,6 +49,10 @@ use core::fmt;
 
 /// Largest accepted ROI side, pixels.
 pub const MAX_SIDE: f32 = 1.0e5;
+
+/// GDR-Net's zoom-in scale: the ROI's side over the box's longer side (the
+/// implicit-pose network is trained and evaluated on such crops).
+pub const ZOOM_SCALE: f32 = 1.5;
 /// Largest accepted `|cx|`, `|cy|` of a ROI centre, pixels.
 pub const MAX_CENTRE: f32 = 1.0e6;
 

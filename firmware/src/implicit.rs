@@ -5,6 +5,11 @@
 //! [`run`] takes a fused RGB frame at the network grid, a region of
 //! interest and the object it holds (a [`Scene`]), and:
 //!
+//! 0. **detect** (with a detector blob): runs `implicit-detect` on the
+//!    frame, decodes its peaks ([`implicit::detections`]) and, when one is
+//!    of the scene's class, takes the best one's box at GDR-Net's zoom
+//!    ([`ZOOM_SCALE`]) as the region of interest; without one (a miss) the
+//!    scene's own region is used and the report says so;
 //! 1. **crop**: resamples the ROI to the network's `64 × 64` with
 //!    [`orbpose_core::roi::crop_bilinear`] and appends the one-hot class
 //!    planes (the input the host trains and evaluates on);
@@ -24,21 +29,21 @@
 //! prove that the board computes, bit for bit, what the host computes.
 //!
 //! The scene is the fourth fixture file (`implicit.scene`, [`Scene::parse`]):
-//! the boards have no trained detector yet, so the region of interest comes
-//! with the frame, as the host's evaluation takes it from the ground-truth
-//! box. Every buffer is the caller's ([`ImplicitBuffers`]); nothing is
+//! its region of interest is the ground-truth box's, what the host's
+//! evaluation crops without a detector. Every buffer is the caller's ([`ImplicitBuffers`]); nothing is
 //! allocated and every failure is an [`ImplicitError`] value.
 
 use core::fmt;
 
 use crc::Digest;
 use orbpose_core::model::implicit::{
-    self, DecodeError, MASK_OUTPUT, OBJECTS, POSE, ROI, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
+    self, BOX_OUTPUT, DETECTOR, DecodeError, Detection, DetectorMaps, HEATMAP_OUTPUT, MASK_OUTPUT, OBJECTS, POSE, ROI,
+    RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
 };
 use orbpose_core::model::{ModelError, Plan, TensorQuant, ValidatedModel};
 use orbpose_core::pnp::{self, Correspondence, PnpError, PnpSolution, RansacConfig};
 use orbpose_core::pose::{Camera, RigidPose};
-use orbpose_core::roi::{self, Roi, RoiError};
+use orbpose_core::roi::{self, Roi, RoiError, ZOOM_SCALE};
 
 use crate::static_buffer::StaticBuffer;
 use crate::vipe::CRC32;
@@ -46,8 +51,22 @@ use crate::vipe::CRC32;
 /// The shipped blob the boards run (`orbpose-weights`).
 pub const BLOB: &str = "implicit-pose.blob";
 
-/// Arena bytes of [`POSE`].
-pub const ARENA_LEN: usize = Plan::new(&POSE).arena_len();
+/// The shipped detector blob, when there is one.
+pub const DETECTOR_BLOB: &str = "implicit-detect.blob";
+
+/// Arena bytes of [`POSE`] and [`DETECTOR`], which run one after the other
+/// in one arena.
+pub const ARENA_LEN: usize = {
+    let (pose, detector) = (Plan::new(&POSE).arena_len(), Plan::new(&DETECTOR).arena_len());
+    if pose > detector { pose } else { detector }
+};
+
+/// Detections kept per frame.
+pub const DETECTIONS: usize = 16;
+
+/// Logit above which a heat-map peak is a detection (`sigmoid = 0.1`, as
+/// `orbpose eval-implicit` counts them).
+pub const SCORE_THRESHOLD: f32 = -2.197_224_5;
 
 /// Bytes of the RGB crop.
 pub const CROP_LEN: usize = ROI * ROI * 3;
@@ -69,6 +88,8 @@ pub struct ImplicitBuffers<'a> {
     pub points: &'a mut [Correspondence; POINTS],
     /// RANSAC's inlier flags.
     pub inliers: &'a mut [bool; POINTS],
+    /// The detector's detections.
+    pub detections: &'a mut [Detection; DETECTIONS],
 }
 
 /// The arena, for [`take_static_buffers`].
@@ -80,6 +101,9 @@ static POINT_BUFFER: StaticBuffer<Correspondence, POINTS> =
     StaticBuffer::new([Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; POINTS]);
 /// The inlier flags, for [`take_static_buffers`].
 static INLIERS: StaticBuffer<bool, POINTS> = StaticBuffer::new([false; POINTS]);
+/// The detections, for [`take_static_buffers`].
+static DETECTION_BUFFER: StaticBuffer<Detection, DETECTIONS> =
+    StaticBuffer::new([Detection { object: 0, score: 0.0, bbox: [0.0; 4] }; DETECTIONS]);
 
 /// The buffers as zero-initialised statics (in `.bss`, about 190 KB, and
 /// only in a program that calls this): `Some` the first time, `None` after.
@@ -89,6 +113,7 @@ pub fn take_static_buffers() -> Option<ImplicitBuffers<'static>> {
         crop: CROP.take()?,
         points: POINT_BUFFER.take()?,
         inliers: INLIERS.take()?,
+        detections: DETECTION_BUFFER.take()?,
     })
 }
 
@@ -246,6 +271,8 @@ impl From<ModelError> for ImplicitError {
 /// Instructions (or whatever the counter counts) of each stage of [`run`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct StageCounts {
+    /// The detector and its decode (0 without one).
+    pub detect: u64,
     /// Crop and input planes.
     pub crop: u64,
     /// Backbone, pyramid and the three map heads.
@@ -258,9 +285,28 @@ pub struct StageCounts {
     pub epnp: u64,
 }
 
+/// Where the region of interest came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RoiSource {
+    /// The scene's (no detector).
+    Scene,
+    /// The best detection of the scene's class.
+    Detected(Detection),
+    /// The detector found none of the scene's class among its `found`
+    /// detections; the scene's region was used.
+    Missed {
+        /// Detections of other classes.
+        found: usize,
+    },
+}
+
 /// What one run produced, condensed for comparison across targets.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImplicitReport {
+    /// Where the region of interest came from.
+    pub source: RoiSource,
+    /// The region of interest cropped.
+    pub roi: Roi,
     /// CRC-32/ISO-HDLC of the raw int8 mask, SRM and XYZ maps, in that
     /// order (two's-complement bytes).
     pub maps_crc: u32,
@@ -285,6 +331,44 @@ pub fn validate<'b>(blob: &'b [u8], arena: &mut [i8]) -> Result<ValidatedModel<'
     Ok(ValidatedModel::new(&POSE, blob, arena)?)
 }
 
+/// The detector on `blob`, validated in `arena`.
+///
+/// # Errors
+/// [`ImplicitError::Model`] for a blob that does not validate.
+pub fn validate_detector<'b>(blob: &'b [u8], arena: &mut [i8]) -> Result<ValidatedModel<'b>, ImplicitError> {
+    Ok(ValidatedModel::new(&DETECTOR, blob, arena)?)
+}
+
+/// The detector on the scene's frame: where the region of interest comes
+/// from.
+fn detect(
+    detector: &ValidatedModel<'_>,
+    scene: &Scene<'_>,
+    arena: &mut [i8],
+    out: &mut [Detection],
+) -> Result<RoiSource, ImplicitError> {
+    let input = detector.input_mut(arena)?;
+    if input.len() != scene.image.len() {
+        return Err(ImplicitError::Shape);
+    }
+    for (slot, &p) in input.iter_mut().zip(scene.image) {
+        *slot = (i16::from(p) - 128) as i8;
+    }
+    detector.run(arena)?;
+    let (heat, boxes) = (detector.output(arena, HEATMAP_OUTPUT)?, detector.output(arena, BOX_OUTPUT)?);
+    let (hq, bq) = (detector.output_quant(HEATMAP_OUTPUT), detector.output_quant(BOX_OUTPUT));
+    let grid = DETECTOR.shape(DETECTOR.output_at(HEATMAP_OUTPUT));
+    let maps = DetectorMaps { heat, boxes, rows: grid.h, cols: grid.w, objects: grid.c };
+    let deq = |q: TensorQuant| move |v| q.dequantize(v);
+    let n = implicit::detections(maps, deq(hq), deq(bq), SCORE_THRESHOLD, out).map_err(|_| ImplicitError::Shape)?;
+    let found = out.get(..n).unwrap_or(&[]);
+    // Best first: the first of the scene's class is the best one.
+    Ok(match found.iter().find(|d| u32::try_from(d.object).is_ok_and(|k| k == scene.target.object)) {
+        Some(d) => RoiSource::Detected(*d),
+        None => RoiSource::Missed { found: n },
+    })
+}
+
 /// Feeds every byte of `tensor` (two's complement) to `digest`.
 fn digest_i8(digest: &mut Digest<'_, u32>, tensor: &[i8]) {
     for &q in tensor {
@@ -292,25 +376,39 @@ fn digest_i8(digest: &mut Digest<'_, u32>, tensor: &[i8]) {
     }
 }
 
-/// Runs `model` (validated [`POSE`]) on `scene` in `buffers`, reading
-/// `counter` between stages.
+/// Runs `model` (validated [`POSE`]) on `scene` in `buffers`, after
+/// `detector` (validated [`DETECTOR`]) when given, reading `counter`
+/// between stages.
 ///
 /// # Errors
 /// An [`ImplicitError`] for an unusable scene or a failing network; a
 /// pose that does not decode and an EPnP that finds none are results in
 /// the report, not errors.
 pub fn run(
+    detector: Option<&ValidatedModel<'_>>,
     model: &ValidatedModel<'_>,
     scene: &Scene<'_>,
     buffers: ImplicitBuffers<'_>,
     mut counter: impl FnMut() -> u64,
 ) -> Result<ImplicitReport, ImplicitError> {
-    let ImplicitBuffers { arena, crop, points, inliers } = buffers;
-    let t0 = counter();
+    let ImplicitBuffers { arena, crop, points, inliers, detections } = buffers;
     let object = usize::try_from(scene.target.object).ok().filter(|&k| k < OBJECTS);
     let object = object.ok_or(ImplicitError::Object(scene.target.object))?;
+    let td = counter();
+    let source = match detector {
+        Some(d) => detect(d, scene, arena.as_mut_slice(), detections.as_mut_slice())?,
+        None => RoiSource::Scene,
+    };
+    let roi = match source {
+        RoiSource::Detected(d) => {
+            let [x0, y0, x1, y1] = d.bbox;
+            Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(ImplicitError::Roi)?
+        }
+        RoiSource::Scene | RoiSource::Missed { .. } => scene.roi,
+    };
+    let t0 = counter();
     let (width, height) = (scene.camera.width as usize, scene.camera.height as usize);
-    roi::crop_bilinear(scene.image, width, height, 3, &scene.roi, ROI, crop).map_err(ImplicitError::Roi)?;
+    roi::crop_bilinear(scene.image, width, height, 3, &roi, ROI, crop).map_err(ImplicitError::Roi)?;
     let input = model.input_mut(arena)?;
     if input.len() != ROI * ROI * (3 + OBJECTS) {
         return Err(ImplicitError::Shape);
@@ -340,7 +438,7 @@ pub fn run(
     let rt_raw = model.output(arena, RT_OUTPUT)?;
     let rt: [i8; 12] = rt_raw.try_into().map_err(|_| ImplicitError::Shape)?;
     let q = model.output_quant(RT_OUTPUT);
-    let network = implicit::decode_pose(&rt.map(|v| q.dequantize(v)), &scene.roi, &scene.camera, scene.target.diameter);
+    let network = implicit::decode_pose(&rt.map(|v| q.dequantize(v)), &roi, &scene.camera, scene.target.diameter);
     let t4 = counter();
 
     let (mask, xyz) = (model.output(arena, MASK_OUTPUT)?, model.output(arena, XYZ_OUTPUT)?);
@@ -351,21 +449,30 @@ pub fn run(
     }
     let deq = |q: TensorQuant| move |v| q.dequantize(v);
     let maps = implicit::Maps { mask, xyz, cells: CELLS };
-    let n = implicit::correspondences(maps, deq(mq), deq(xq), &scene.roi, scene.target.half_extent, points)
+    let n = implicit::correspondences(maps, deq(mq), deq(xq), &roi, scene.target.half_extent, points)
         .map_err(|_| ImplicitError::Shape)?;
-    let config = RansacConfig { threshold_px: (scene.roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
+    let config = RansacConfig { threshold_px: (roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
     let (points, inliers) = (points.get(..n).unwrap_or(&[]), inliers.get_mut(..n).unwrap_or(&mut []));
     let epnp = pnp::ransac(points, &scene.camera, &config, inliers);
     let t5 = counter();
 
     let d = |a: u64, b: u64| b.saturating_sub(a);
     Ok(ImplicitReport {
+        source,
+        roi,
         maps_crc: maps_crc.finalize(),
         rt,
         network,
         correspondences: n,
         epnp,
-        counts: StageCounts { crop: d(t0, t1), maps: d(t1, t2), dp_pnp: d(t2, t3), decode: d(t3, t4), epnp: d(t4, t5) },
+        counts: StageCounts {
+            detect: d(td, t0),
+            crop: d(t0, t1),
+            maps: d(t1, t2),
+            dp_pnp: d(t2, t3),
+            decode: d(t3, t4),
+            epnp: d(t4, t5),
+        },
     })
 }
 
@@ -382,6 +489,7 @@ mod tests {
         crop: Box<[u8; CROP_LEN]>,
         points: Box<[Correspondence; POINTS]>,
         inliers: Box<[bool; POINTS]>,
+        detections: Box<[Detection; DETECTIONS]>,
     }
 
     impl HostBuffers {
@@ -391,6 +499,7 @@ mod tests {
                 crop: Box::new([0; CROP_LEN]),
                 points: Box::new([Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; POINTS]),
                 inliers: Box::new([false; POINTS]),
+                detections: Box::new([Detection { object: 0, score: 0.0, bbox: [0.0; 4] }; DETECTIONS]),
             }
         }
 
@@ -400,6 +509,7 @@ mod tests {
                 crop: &mut self.crop,
                 points: &mut self.points,
                 inliers: &mut self.inliers,
+                detections: &mut self.detections,
             }
         }
     }
@@ -455,20 +565,54 @@ mod tests {
         let bytes = scene_file(0, Roi { cx: 80.0, cy: 65.0, side: 75.0 });
         let scene = Scene::parse(&bytes).unwrap();
         let mut ticks = 0;
-        let first = run(&model, &scene, host.buffers(), || {
+        let first = run(None, &model, &scene, host.buffers(), || {
             ticks += 1;
             ticks
         })
         .unwrap();
-        // One counter read per stage boundary, six in all.
-        assert_eq!(ticks, 6);
-        assert_eq!(first.counts, StageCounts { crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1 });
+        // One counter read per stage boundary, seven in all.
+        assert_eq!(ticks, 7);
+        assert_eq!(first.counts, StageCounts { detect: 1, crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1 });
+        assert_eq!((first.source, first.roi), (RoiSource::Scene, scene.roi));
         assert!(first.correspondences <= POINTS);
         // The same scene gives the same report; another class does not.
-        let again = run(&model, &scene, host.buffers(), || 0).unwrap();
+        let again = run(None, &model, &scene, host.buffers(), || 0).unwrap();
         assert_eq!(ImplicitReport { counts: first.counts, ..again }, first);
-        let other = Scene::parse(&scene_file(1, scene.roi)).map(|s| run(&model, &s, host.buffers(), || 0));
+        let other = Scene::parse(&scene_file(1, scene.roi)).map(|s| run(None, &model, &s, host.buffers(), || 0));
         assert_ne!(other.unwrap().unwrap().maps_crc, first.maps_crc);
+    }
+
+    #[test]
+    fn the_detector_picks_the_region_or_says_it_missed() {
+        let Some(entry) = orbpose_weights::find(DETECTOR_BLOB) else {
+            panic!("no shipped {DETECTOR_BLOB}");
+        };
+        let mut host = HostBuffers::new();
+        let model = validate(shipped(), host.arena.as_mut_slice()).unwrap();
+        let detector = validate_detector(entry.bytes, host.arena.as_mut_slice()).unwrap();
+        let bytes = scene_file(0, Roi { cx: 80.0, cy: 65.0, side: 75.0 });
+        let scene = Scene::parse(&bytes).unwrap();
+        let mut ticks = 0;
+        let r = run(Some(&detector), &model, &scene, host.buffers(), || {
+            ticks += 1;
+            ticks
+        })
+        .unwrap();
+        match r.source {
+            RoiSource::Detected(d) => {
+                assert_eq!(d.object, 0);
+                let [x0, y0, x1, y1] = d.bbox;
+                assert_eq!(r.roi, Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).unwrap());
+            }
+            RoiSource::Missed { found } => {
+                assert!(found <= DETECTIONS);
+                assert_eq!(r.roi, scene.roi);
+            }
+            RoiSource::Scene => panic!("the detector did not run"),
+        }
+        // A frame of another size than the detector's input is refused.
+        let small = Scene { image: &scene.image[..3 * 80 * 128], camera: Camera { width: 80, ..CAMERA }, ..scene };
+        assert_eq!(run(Some(&detector), &model, &small, host.buffers(), || 0).unwrap_err(), ImplicitError::Shape);
     }
 
     #[test]
@@ -479,15 +623,15 @@ mod tests {
         let roi = Roi { cx: 80.0, cy: 65.0, side: 75.0 };
         let bytes = scene_file(OBJECTS as u32, roi);
         let scene = Scene::parse(&bytes).unwrap();
-        assert_eq!(run(&model, &scene, host.buffers(), || 0).unwrap_err(), ImplicitError::Object(3));
+        assert_eq!(run(None, &model, &scene, host.buffers(), || 0).unwrap_err(), ImplicitError::Object(3));
         for side in [0.0, f32::NAN, -3.0] {
             let bytes = scene_file(0, Roi { side, ..roi });
             let scene = Scene::parse(&bytes).unwrap();
-            assert!(matches!(run(&model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))), "{side}");
+            assert!(matches!(run(None, &model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))), "{side}");
         }
         // A camera whose size disagrees with the image.
         let bytes = scene_file(0, roi);
         let scene = Scene { camera: Camera { width: 100, ..CAMERA }, ..Scene::parse(&bytes).unwrap() };
-        assert!(matches!(run(&model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))));
+        assert!(matches!(run(None, &model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))));
     }
 }

@@ -69,7 +69,8 @@ pub fn run<W: Write>(
 }
 
 /// The implicit-pose network on the scene file `bytes` with the shipped
-/// blob: validation, then one run, each counted, and their lines. Returns
+/// blob (and the shipped detector, if there is one): validation, then one
+/// run, each counted, and their lines. Returns
 /// whether it ran (a failure is an `error=implicit:` line).
 fn run_implicit<W: Write>(
     out: &mut W,
@@ -92,8 +93,17 @@ fn run_implicit<W: Write>(
         Ok(model) => model,
         Err(e) => return writeln!(out, "error=implicit: {e}").map(|()| false),
     };
+    // The detector, when one ships, shares the arena: validated after the
+    // pose network, whose validation leaves nothing the run needs there.
+    let detector = match orbpose_weights::find(implicit::DETECTOR_BLOB) {
+        Some(d) => match implicit::validate_detector(d.bytes, buffers.arena.as_mut_slice()) {
+            Ok(detector) => Some(detector),
+            Err(e) => return writeln!(out, "error=implicit: detector: {e}").map(|()| false),
+        },
+        None => None,
+    };
     writeln!(out, "implicit.validate_instructions={}", counter().saturating_sub(start))?;
-    let result = implicit::run(&model, &scene, buffers, counter);
+    let result = implicit::run(detector.as_ref(), &model, &scene, buffers, counter);
     report::write_implicit(out, &result)?;
     Ok(result.is_ok())
 }

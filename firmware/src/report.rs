@@ -21,13 +21,15 @@
 //! ...
 //! flight.frames=7 poses=3 ... expected=yes
 //! implicit.validate_instructions=<validating the implicit-pose blob>
-//! implicit=pose maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n>
-//! implicit.instructions=<crop>,<maps>,<dp-pnp>,<decode>,<epnp>
+//! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n>
+//! implicit.instructions=<detect>,<crop>,<maps>,<dp-pnp>,<decode>,<epnp>
 //! result=pass
 //! ```
 //!
-//! ([`write_implicit`]; `implicit=absent` without a scene, and `network=`
-//! or `epnp=` say `error <message>` when that estimate failed.)
+//! ([`write_implicit`]; `implicit=absent` without a scene; the ROI's
+//! source is `scene`, `detected:<class>,<logit>,<x0>,<y0>,<x1>,<y1>` or
+//! `missed:<detections of other classes>`; `network=` or `epnp=` say
+//! `error <message>` when that estimate failed.)
 //!
 //! Pose and confidence are `f32` in Rust's `{}` form, the shortest text that
 //! reads back as the same value, so equal text means equal bits on every
@@ -38,7 +40,7 @@
 use core::fmt::{self, Write};
 
 use crate::frame_loop::FrameResult;
-use crate::implicit::{ImplicitError, ImplicitReport};
+use crate::implicit::{ImplicitError, ImplicitReport, RoiSource};
 use crate::smoke::SmokeOutput;
 use orbpose_core::KernelError;
 use orbpose_core::pose::RigidPose;
@@ -136,7 +138,17 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
         Ok(report) => report,
         Err(e) => return writeln!(out, "error=implicit: {e}"),
     };
-    write!(out, "implicit=pose maps_crc=0x{:08x} rt=", report.maps_crc)?;
+    out.write_str("implicit=pose roi=")?;
+    match &report.source {
+        RoiSource::Scene => out.write_str("scene")?,
+        RoiSource::Detected(d) => {
+            let [x0, y0, x1, y1] = d.bbox;
+            write!(out, "detected:{},{},{x0},{y0},{x1},{y1}", d.object, d.score)?;
+        }
+        RoiSource::Missed { found } => write!(out, "missed:{found}")?,
+    }
+    let roi = &report.roi;
+    write!(out, " {},{},{} maps_crc=0x{:08x} rt=", roi.cx, roi.cy, roi.side, report.maps_crc)?;
     for (i, q) in report.rt.iter().enumerate() {
         if i > 0 {
             out.write_char(',')?;
@@ -157,7 +169,7 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
         Err(e) => write!(out, "error {e} inliers=0/{}", report.correspondences)?,
     }
     let c = &report.counts;
-    writeln!(out, "\nimplicit.instructions={},{},{},{},{}", c.crop, c.maps, c.dp_pnp, c.decode, c.epnp)
+    writeln!(out, "\nimplicit.instructions={},{},{},{},{},{}", c.detect, c.crop, c.maps, c.dp_pnp, c.decode, c.epnp)
 }
 
 /// Writes `implicit=absent` (a build without an implicit-pose scene).

@@ -254,15 +254,26 @@ impl ImplicitFixture {
         let blob = orbpose_weights_blob()?;
         let mut arena = vec![0i8; implicit::ARENA_LEN].into_boxed_slice();
         let model = implicit::validate(blob, &mut arena).map_err(|e| e.to_string())?;
+        let detector = match orbpose_weights::find(implicit::DETECTOR_BLOB) {
+            Some(d) => Some(implicit::validate_detector(d.bytes, &mut arena).map_err(|e| e.to_string())?),
+            None => None,
+        };
         let mut arena: Box<[i8; implicit::ARENA_LEN]> = arena.try_into().map_err(|_| "arena size")?;
         let mut crop = Box::new([0u8; implicit::CROP_LEN]);
         let mut points =
             Box::new([orbpose_core::pnp::Correspondence { object: [0.0; 3], pixel: [0.0; 2] }; implicit::POINTS]);
         let mut inliers = Box::new([false; implicit::POINTS]);
-        let buffers =
-            ImplicitBuffers { arena: &mut arena, crop: &mut crop, points: &mut points, inliers: &mut inliers };
+        let none = orbpose_core::model::implicit::Detection { object: 0, score: 0.0, bbox: [0.0; 4] };
+        let mut detections = Box::new([none; implicit::DETECTIONS]);
+        let buffers = ImplicitBuffers {
+            arena: &mut arena,
+            crop: &mut crop,
+            points: &mut points,
+            inliers: &mut inliers,
+            detections: &mut detections,
+        };
         let mut t = 0u64;
-        let result = implicit::run(&model, &scene, buffers, || {
+        let result = implicit::run(detector.as_ref(), &model, &scene, buffers, || {
             t += 1;
             t
         });

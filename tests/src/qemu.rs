@@ -104,8 +104,9 @@ pub struct ImplicitLines {
     /// The `implicit=` result line, trimmed: the raw outputs and both
     /// poses, nothing that depends on timing.
     pub result: String,
-    /// `implicit.instructions=`: crop, maps, DP-PnP head, decode, EPnP.
-    pub instructions: [u64; 5],
+    /// `implicit.instructions=`: detector, crop, maps, DP-PnP head,
+    /// decode, EPnP.
+    pub instructions: [u64; 6],
     /// `implicit.validate_instructions=`, when the report has it (the
     /// host's run has not).
     pub validate_instructions: Option<u64>,
@@ -126,7 +127,7 @@ pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String>
             "implicit.instructions" => {
                 let parsed: Result<Vec<u64>, _> = value.split(',').map(str::parse).collect();
                 counts = match parsed.map_err(|e| format!("bad line {line:?}: {e}"))?[..] {
-                    [a, b, c, d, e] => Some([a, b, c, d, e]),
+                    [a, b, c, d, e, f] => Some([a, b, c, d, e, f]),
                     _ => return Err(format!("bad line {line:?}")),
                 };
             }
@@ -408,14 +409,14 @@ mod tests {
                           flight.frames=2 poses=1 expected=yes\r\n";
 
     const IMPLICIT: &str = "implicit.validate_instructions=9\r\nimplicit=pose maps_crc=0x00000002 rt=1,2\r\n\
-                            implicit.instructions=1,2,3,4,5\r\n";
+                            implicit.instructions=0,1,2,3,4,5\r\n";
 
     #[test]
     fn parses_flight_lines() {
         let report = parse_report(&format!("{SMOKE}{FLIGHT}{IMPLICIT}result=pass\r\n")).unwrap();
         let implicit = ImplicitLines {
             result: "implicit=pose maps_crc=0x00000002 rt=1,2".into(),
-            instructions: [1, 2, 3, 4, 5],
+            instructions: [0, 1, 2, 3, 4, 5],
             validate_instructions: Some(9),
         };
         assert_eq!(report.implicit, Some(implicit));
@@ -442,7 +443,7 @@ mod tests {
         assert!(flight_error.contains("weights refused"), "{flight_error}");
         let no_implicit = parse_report(&format!("{SMOKE}{FLIGHT}result=pass\n")).unwrap_err();
         assert!(no_implicit.contains("implicit"), "{no_implicit}");
-        let no_counts = IMPLICIT.replace("implicit.instructions=1,2,3,4,5", "");
+        let no_counts = IMPLICIT.replace("implicit.instructions=0,1,2,3,4,5", "");
         assert!(parse_report(&format!("{SMOKE}{FLIGHT}{no_counts}")).unwrap_err().contains("implicit.instructions"));
         let failed = parse_report(&format!("{SMOKE}{FLIGHT}error=implicit: model: bad blob\n")).unwrap_err();
         assert!(failed.contains("bad blob"), "{failed}");

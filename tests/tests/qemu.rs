@@ -150,16 +150,20 @@ fn check_board(board: &Board) {
     let Some(implicit) = &report.implicit else {
         panic!("{}: firmware says implicit=absent although it was built with the scene", board.name)
     };
-    let [crop, maps, dp_pnp, decode, epnp] = implicit.instructions;
+    let [detect, crop, maps, dp_pnp, decode, epnp] = implicit.instructions;
     println!(
-        "{} implicit-pose: validating {:?} instructions; crop {crop}, maps {maps}, DP-PnP head {dp_pnp}, \
+        "{} implicit-pose: validating {:?} instructions; detector {detect}, crop {crop}, maps {maps}, DP-PnP head {dp_pnp}, \
          decode {decode} (network pose {} in all), EPnP + RANSAC {epnp} instructions",
         board.name,
         implicit.validate_instructions,
         dp_pnp + decode,
     );
     assert_eq!(implicit.result, host_implicit().result, "{}: implicit-pose results differ from the host's", board.name);
-    assert!(implicit.instructions.iter().all(|&n| n > 0), "{}: {:?}", board.name, implicit.instructions);
+    // Every stage but the detector's, which runs only with a shipped blob.
+    let detector = orbpose_weights::find(orbpose_firmware::implicit::DETECTOR_BLOB).is_some();
+    assert_eq!(detect > 0, detector, "{}: detector instructions {detect}", board.name);
+    assert_eq!(implicit.result.contains("roi=scene"), !detector, "{}: {}", board.name, implicit.result);
+    assert!(implicit.instructions[1..].iter().all(|&n| n > 0), "{}: {:?}", board.name, implicit.instructions);
     assert!(implicit.validate_instructions.is_some_and(|n| n > 0), "{}: no implicit validation count", board.name);
 }
 

@@ -35,7 +35,7 @@ macro_rules! blob {
 }
 
 /// Every shipped blob.
-pub static MANIFEST: [Entry; 3] = [
+pub static MANIFEST: [Entry; 4] = [
     Entry {
         name: "vipe-fusion.blob",
         bytes: blob!("vipe-fusion.blob"),
@@ -46,6 +46,11 @@ pub static MANIFEST: [Entry; 3] = [
         name: "implicit-pose.blob",
         bytes: blob!("implicit-pose.blob"),
         manifest: include_str!("../blobs/implicit-pose.json"),
+    },
+    Entry {
+        name: "implicit-detect.blob",
+        bytes: blob!("implicit-detect.blob"),
+        manifest: include_str!("../blobs/implicit-detect.json"),
     },
 ];
 

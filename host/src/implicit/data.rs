@@ -49,9 +49,7 @@ use crate::render::objects::model_file_name;
 use crate::render::{Grey16Image, Rgb16Image};
 use crate::train::data::Dataset;
 
-/// GDR-Net's zoom-in scale: the ROI's side over the visible box's longer
-/// side.
-pub const ZOOM_SCALE: f32 = 1.5;
+pub use orbpose_core::roi::ZOOM_SCALE;
 
 /// The stored camera (pinhole, OpenCV frame, pixel centres at integer + ½).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -12,8 +12,8 @@
 //! `bss_bytes` (from the ELF's section headers), `stack_bytes_max` (the
 //! stack's high-water mark, measured by painting) and `static_ram_bytes`
 //! (`.data` + `.bss` + stack), and `implicit_pose`: the implicit-pose
-//! network on the fixture's scene, its instructions by stage (crop, maps,
-//! DP-PnP head, decode, EPnP + RANSAC) and the totals of its two ways to a
+//! network on the fixture's scene, its instructions by stage (detector,
+//! crop, maps, DP-PnP head, decode, EPnP + RANSAC) and the totals of its two ways to a
 //! pose. Exits 1 with a one-line error when the build
 //! or the run fails.
 
@@ -99,10 +99,12 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
     }
     let per_frame = if totals.is_empty() { 0 } else { totals.iter().sum::<u64>() / totals.len() as u64 };
     let implicit = run.report.implicit.as_ref().map(|i| {
-        let [crop, maps, dp_pnp, decode, epnp] = i.instructions;
+        let [detect, crop, maps, dp_pnp, decode, epnp] = i.instructions;
         json!({
             "validate_instructions": i.validate_instructions,
-            "instructions": { "crop": crop, "maps": maps, "dp_pnp_head": dp_pnp, "decode": decode, "epnp_ransac": epnp },
+            "instructions": {
+                "detector": detect, "crop": crop, "maps": maps, "dp_pnp_head": dp_pnp, "decode": decode, "epnp_ransac": epnp
+            },
             "network_pose_instructions": crop + maps + dp_pnp + decode,
             "epnp_pose_instructions": crop + maps + epnp,
             "result": i.result,
