@@ -61,12 +61,8 @@ pub const ARENA_LEN: usize = {
     if pose > detector { pose } else { detector }
 };
 
-/// Detections kept per frame.
-pub const DETECTIONS: usize = 16;
-
-/// Logit above which a heat-map peak is a detection (`sigmoid = 0.1`, as
-/// `orbpose eval-implicit` counts them).
-pub const SCORE_THRESHOLD: f32 = -2.197_224_5;
+/// Detections kept per frame ([`implicit::MAX_DETECTIONS`]).
+pub const DETECTIONS: usize = implicit::MAX_DETECTIONS;
 
 /// Bytes of the RGB crop.
 pub const CROP_LEN: usize = ROI * ROI * 3;
@@ -360,7 +356,8 @@ fn detect(
     let grid = DETECTOR.shape(DETECTOR.output_at(HEATMAP_OUTPUT));
     let maps = DetectorMaps { heat, boxes, rows: grid.h, cols: grid.w, objects: grid.c };
     let deq = |q: TensorQuant| move |v| q.dequantize(v);
-    let n = implicit::detections(maps, deq(hq), deq(bq), SCORE_THRESHOLD, out).map_err(|_| ImplicitError::Shape)?;
+    let n = implicit::detections(maps, deq(hq), deq(bq), implicit::DETECTION_THRESHOLD, out)
+        .map_err(|_| ImplicitError::Shape)?;
     let found = out.get(..n).unwrap_or(&[]);
     // Best first: the first of the scene's class is the best one.
     Ok(match found.iter().find(|d| u32::try_from(d.object).is_ok_and(|k| k == scene.target.object)) {

@@ -390,6 +390,14 @@ pub fn correspondences<T: Copy>(
     Ok(count)
 }
 
+/// Heat-map logit above which a peak counts as a detection (`sigmoid =
+/// 0.1`): what the boards crop from and what `orbpose eval-implicit`
+/// scores.
+pub const DETECTION_THRESHOLD: f32 = -2.197_224_5;
+
+/// Detections kept per frame, best first.
+pub const MAX_DETECTIONS: usize = 16;
+
 /// One detection: an object class, its heat-map logit and its box (pixels
 /// of the detector's input, `x1`, `y1` exclusive as the ground truth's).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -26,7 +26,9 @@
 //! none (a miss, counted wrong by ADD).
 
 use candle_core::{DType, Device, Tensor};
-use orbpose_core::model::implicit::{self, BOX_OUTPUT, DETECTOR_STRIDE, Detection, DetectorMaps, HEATMAP_OUTPUT};
+use orbpose_core::model::implicit::{
+    self, BOX_OUTPUT, DETECTION_THRESHOLD, DETECTOR_STRIDE, Detection, DetectorMaps, HEATMAP_OUTPUT, MAX_DETECTIONS,
+};
 use orbpose_core::model::{Arch, ValidatedModel};
 use serde_json::{Value, json};
 
@@ -50,12 +52,6 @@ impl DetectTrainConfig {
     /// The paper's `λ1 = 1`; instances at least 10 % visible.
     pub const DEFAULT: Self = Self { box_weight: 1.0, min_visible: 0.1 };
 }
-
-/// Logit above which a heat-map peak is a detection in the evaluation
-/// (`sigmoid = 0.1`).
-pub const SCORE_THRESHOLD: f32 = -2.197_224_5;
-/// Detections kept per image.
-pub const MAX_DETECTIONS: usize = 16;
 
 /// The grid of `arch`'s heat map: rows, columns, classes.
 fn grid(arch: &Arch) -> (usize, usize, usize) {
@@ -222,7 +218,7 @@ pub fn detect_all(detector: &Detector<'_>, images: &[Vec<u8>]) -> Result<Vec<Vec
         let (rows, cols, objects) = grid(arch);
         let mut out = vec![empty; MAX_DETECTIONS];
         let maps = DetectorMaps { heat, boxes, rows, cols, objects };
-        let n = implicit::detections(maps, |v| v, |v| v, SCORE_THRESHOLD, &mut out).map_err(|e| e.to_string())?;
+        let n = implicit::detections(maps, |v| v, |v| v, DETECTION_THRESHOLD, &mut out).map_err(|e| e.to_string())?;
         out.truncate(n);
         Ok(out)
     };
@@ -343,7 +339,7 @@ pub fn report(set: &GtSet, detections: &[Vec<Detection>], min_visible: f32) -> V
         per_class.push(json!({ "object": model.name, "instances": positives, "ap50": ap }));
     }
     let mean = aps.iter().sum::<f64>() / aps.len().max(1) as f64;
-    json!({ "map50": mean, "per_object": per_class, "score_threshold_logit": SCORE_THRESHOLD })
+    json!({ "map50": mean, "per_object": per_class, "score_threshold_logit": DETECTION_THRESHOLD })
 }
 
 /// For every instance of `set`, the box of the best-scoring detection of
