@@ -40,6 +40,7 @@ use orbpose_core::model::implicit::{
     self, BOX_OUTPUT, DETECTOR, DecodeError, Detection, DetectorMaps, HEATMAP_OUTPUT, MASK_OUTPUT, OBJECTS, POSE, ROI,
     RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
 };
+use orbpose_core::model::pipeline::centre_pixel;
 use orbpose_core::model::{ModelError, Plan, TensorQuant, ValidatedModel};
 use orbpose_core::pnp::{self, Correspondence, PnpError, PnpSolution, RansacConfig};
 use orbpose_core::pose::{Camera, RigidPose};
@@ -348,7 +349,7 @@ fn detect(
         return Err(ImplicitError::Shape);
     }
     for (slot, &p) in input.iter_mut().zip(scene.image) {
-        *slot = (i16::from(p) - 128) as i8;
+        *slot = centre_pixel(p);
     }
     detector.run(arena)?;
     let (heat, boxes) = (detector.output(arena, HEATMAP_OUTPUT)?, detector.output(arena, BOX_OUTPUT)?);
@@ -412,10 +413,10 @@ pub fn run(
     }
     for (pixel, rgb) in input.chunks_exact_mut(3 + OBJECTS).zip(crop.chunks_exact(3)) {
         for (slot, &p) in pixel.iter_mut().zip(rgb) {
-            *slot = (i16::from(p) - 128) as i8;
+            *slot = centre_pixel(p);
         }
         for (k, slot) in pixel.iter_mut().skip(3).enumerate() {
-            *slot = if k == object { 127 } else { -128 };
+            *slot = centre_pixel(if k == object { 255 } else { 0 });
         }
     }
     let t1 = counter();

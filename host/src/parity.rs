@@ -78,7 +78,7 @@ pub fn images_to_nchw(
 /// 8-bit pixels as the core's int8 input (`pixel − 128`).
 #[must_use]
 pub fn images_to_int8(pixels: &[u8]) -> Vec<i8> {
-    pixels.iter().map(|&p| (i16::from(p) - 128) as i8).collect()
+    pixels.iter().map(|&p| orbpose_core::model::pipeline::centre_pixel(p)).collect()
 }
 
 /// Item `i` of an NCHW tensor as NHWC floats.

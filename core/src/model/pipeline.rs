@@ -131,8 +131,11 @@ pub struct Vipe<'a> {
     scaling: PoseScaling,
 }
 
-/// `q = pixel − 128`.
-fn centre(p: u8) -> i8 {
+/// An 8-bit pixel as the int8 input every network here reads:
+/// `q = pixel − 128` (the input quantisation `scale 1/255`, zero point
+/// −128 that the quantiser gives image inputs).
+#[must_use]
+pub fn centre_pixel(p: u8) -> i8 {
     p.wrapping_sub(128).cast_signed()
 }
 
@@ -240,8 +243,8 @@ impl<'a> Vipe<'a> {
             let input = fusion.input_mut(ws.arena)?;
             for ((pair, &v), &ir) in input.chunks_exact_mut(2).zip(ws.fused_value.iter()).zip(infrared) {
                 if let [a, b] = pair {
-                    *a = centre(v);
-                    *b = centre(ir);
+                    *a = centre_pixel(v);
+                    *b = centre_pixel(ir);
                 }
             }
             fusion.run(ws.arena)?;
@@ -256,7 +259,7 @@ impl<'a> Vipe<'a> {
         let fused = now();
         let input = self.pose.input_mut(ws.arena)?;
         for (q, &p) in input.iter_mut().zip(ws.fused_rgb.iter()) {
-            *q = centre(p);
+            *q = centre_pixel(p);
         }
         self.pose.run(ws.arena)?;
         let estimate = self.decode(ws)?;
