@@ -217,6 +217,13 @@ fn ohwi_rows(weight: &Tensor, transposed: bool, fold: &[f32]) -> Result<Vec<Vec<
 /// The int8 blob of `net` under `calib`, with `input` the graph input's
 /// quantisation.
 pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result<Vec<u8>> {
+    export_shifted(net, calib, input, &[])
+}
+
+/// [`export`] with `shifts[i][c]` (real units) subtracted from output
+/// channel `c`'s bias of dense layer `i`; a missing or empty entry shifts
+/// nothing.
+fn export_shifted(net: &FloatNet, calib: &Calibration, input: TensorQuant, shifts: &[Vec<f32>]) -> Result<Vec<u8>> {
     let arch = net.arch();
     if calib.tensors.len() != arch.tensor_count() {
         return Err(QuantizeError::Invalid("calibration is for another description".into()));
@@ -233,6 +240,10 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
         let y_id = usize::from(l.output);
         let (in_q, out_q) = (q[x_id], q[y_id]);
         let layer = net.layer(i).ok_or_else(|| QuantizeError::Invalid(format!("layer {i} missing")))?;
+        let shift = shifts.get(i).map_or(&[][..], Vec::as_slice);
+        let shifted = |bias: Vec<f32>| -> Vec<f32> {
+            bias.iter().enumerate().map(|(c, b)| b - shift.get(c).copied().unwrap_or(0.0)).collect()
+        };
         let dense = match (l.op, layer) {
             (Op::Conv2d { .. }, FloatLayer::Conv { weight, bias, bn })
             | (Op::TransposeConv2d { .. }, FloatLayer::TransposeConv { weight, bias, bn }) => {
@@ -241,10 +252,10 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
                 let rows = ohwi_rows(weight, matches!(l.op, Op::TransposeConv2d { .. }), &a)?;
                 let folded_bias: Vec<f32> =
                     bias.to_vec1::<f32>()?.iter().zip(&a).zip(&b).map(|((c, a), b)| c * a + b).collect();
-                Some(quantize_dense(&rows, &folded_bias, in_q, out_q)?)
+                Some(quantize_dense(&rows, &shifted(folded_bias), in_q, out_q)?)
             }
             (Op::FullyConnected { .. }, FloatLayer::FullyConnected { weight, bias }) => {
-                Some(quantize_dense(&weight.to_vec2::<f32>()?, &bias.to_vec1::<f32>()?, in_q, out_q)?)
+                Some(quantize_dense(&weight.to_vec2::<f32>()?, &shifted(bias.to_vec1::<f32>()?), in_q, out_q)?)
             }
             _ => None,
         };
@@ -364,6 +375,71 @@ pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result
         &mut out,
     )?;
     Ok(out)
+}
+
+/// Empirical bias correction (Nagel et al., "Data-Free Quantization
+/// Through Weight Equalization and Bias Correction", ICCV 2019, §4.2, its
+/// empirical form): rounding weights and activations shifts the mean of
+/// a layer's output, and the shifts add up along the network (the pose
+/// heads' position drifts by centimetres). Layer by layer in graph order,
+/// each dense layer's per-channel mean of `int8 − float` on the inputs is
+/// measured with the layers before it already corrected, and subtracted
+/// from its bias. Behind a fused ReLU only elements where both outputs are
+/// active count, where the output's shift is the pre-activation's.
+///
+/// `pixels`: `n` 8-bit NHWC inputs (the graph input quantised as
+/// [`IMAGE_INPUT`]). Returns the blob and the shifts, by layer index.
+pub fn export_bias_corrected(
+    net: &FloatNet,
+    calib: &Calibration,
+    pixels: &[u8],
+    n: usize,
+) -> Result<(Vec<u8>, Vec<Vec<f32>>)> {
+    use orbpose_core::model::{Fused, Plan, ValidatedModel};
+    let arch = net.arch();
+    let s = arch.shape(arch.input());
+    let item = s.h * s.w * s.c;
+    if n == 0 || pixels.len() != n * item {
+        return Err(QuantizeError::Invalid(format!("{} pixels for {n} inputs of {item}", pixels.len())));
+    }
+    let x = crate::parity::images_to_nchw(pixels, n, s.h, s.w, s.c, &candle_core::Device::Cpu)?;
+    let reference = net.forward(&x, false)?;
+    let inputs: Vec<Vec<i8>> = pixels.chunks_exact(item).map(crate::parity::images_to_int8).collect();
+    let mut shifts: Vec<Vec<f32>> = vec![Vec::new(); arch.layer_count()];
+    let mut arena = vec![0i8; Plan::new(arch).arena_len()];
+    for (i, l) in arch.layers().iter().enumerate() {
+        let relu = match l.op {
+            Op::Conv2d { fused, .. } | Op::TransposeConv2d { fused, .. } | Op::FullyConnected { fused } => {
+                fused == Fused::Relu
+            }
+            _ => continue,
+        };
+        let blob = export_shifted(net, calib, IMAGE_INPUT, &shifts)?;
+        let model = ValidatedModel::new(arch, &blob, &mut arena)?;
+        let quant = model.quant(l.output);
+        let channels = arch.shape(l.output).c;
+        let (mut sum, mut count) = (vec![0f64; channels], vec![0u64; channels]);
+        let float = reference.tensors[usize::from(l.output)].permute((0, 2, 3, 1))?.contiguous()?;
+        for (k, input) in inputs.iter().enumerate() {
+            model.input_mut(&mut arena)?.copy_from_slice(input);
+            let mut out = Vec::new();
+            model.run_observed(&mut arena, |j, o| {
+                if j == i {
+                    out = o.to_vec();
+                }
+            })?;
+            let f = float.get(k)?.flatten_all()?.to_vec1::<f32>()?;
+            for (e, (&q, &f)) in out.iter().zip(&f).enumerate() {
+                if relu && (i32::from(q) <= quant.zero_point || f <= 0.0) {
+                    continue;
+                }
+                sum[e % channels] += f64::from(quant.dequantize(q) - f);
+                count[e % channels] += 1;
+            }
+        }
+        shifts[i] = sum.iter().zip(&count).map(|(&s, &c)| if c > 0 { (s / c as f64) as f32 } else { 0.0 }).collect();
+    }
+    Ok((export_shifted(net, calib, IMAGE_INPUT, &shifts)?, shifts))
 }
 
 /// The calibrated quantisation of internal value `k` of layer `i`.

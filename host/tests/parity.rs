@@ -151,3 +151,56 @@ fn whole_pipeline_int8_matches_float() {
     assert!((t[0] - xy_q[0]).abs() < 1e-6 && (t[2] - (3.0 + z_q[0])).abs() < 1e-6, "{t:?}");
     assert!((0.0..=1.0).contains(&estimate.confidence));
 }
+
+/// Per-channel mean of `int8 − float` over the inputs of a graph output,
+/// in output steps (scale units).
+fn mean_error_steps(cmp: &parity::Comparison, arch: &Arch, o: usize, n: usize, scale: f32) -> Vec<f32> {
+    let c = cmp.output(arch, o, 0).float.len();
+    (0..c)
+        .map(|ch| {
+            (0..n).map(|k| cmp.output(arch, o, k)).map(|p| p.int8[ch] - p.float[ch]).sum::<f32>() / (n as f32 * scale)
+        })
+        .collect()
+}
+
+#[test]
+fn bias_correction_removes_the_mean_int8_error() {
+    use orbpose_core::model::vipe::{PoseConfig, pose};
+    use orbpose_host::quantize::{Calibration, IMAGE_INPUT, RangeMethod, export, export_bias_corrected};
+
+    // A deep network small enough to run many times: the pose network at
+    // 32×40 with seeded weights and settled batch norms.
+    let arch = pose(PoseConfig { height: 32, width: 40, ..PoseConfig::DEFAULT });
+    let (net, _) = export_seeded(&arch, &SeededExport { seed: 61, images: 16, ..SeededExport::default() }).unwrap();
+    let s = arch.shape(arch.input());
+    let n = 16;
+    let pixels = parity::synthetic_images(n, s.h, s.w, s.c, 62);
+    let x = parity::images_to_nchw(&pixels, n, s.h, s.w, s.c, &candle_core::Device::Cpu).unwrap();
+    let calib = Calibration::measure(&net, &[x], RangeMethod::Percentile(99.99)).unwrap();
+    let plain = AlignedBlob::new(&export(&net, &calib, IMAGE_INPUT).unwrap());
+    let (corrected, shifts) = export_bias_corrected(&net, &calib, &pixels, n).unwrap();
+    let corrected = AlignedBlob::new(&corrected);
+    // Only dense layers carry a shift, one per output channel.
+    for (l, shift) in arch.layers().iter().zip(&shifts) {
+        let dense =
+            matches!(l.op, orbpose_core::model::Op::Conv2d { .. } | orbpose_core::model::Op::FullyConnected { .. });
+        assert_eq!(shift.len(), if dense { arch.shape(l.output).c } else { 0 }, "{:?}", l.op);
+    }
+    // On the images it was measured on, the heads' mean error goes from
+    // about an output step to a small part of one (what is left is the
+    // rounding of the last layer's output). The real figure is the pose
+    // error on the test split, in the weights manifest.
+    let before = parity::compare(&net, plain.bytes(), &pixels, n).unwrap();
+    let after = parity::compare(&net, corrected.bytes(), &pixels, n).unwrap();
+    let mut arena = vec![0i8; orbpose_core::model::Plan::new(&arch).arena_len()];
+    let model = orbpose_core::model::ValidatedModel::new(&arch, plain.bytes(), &mut arena).unwrap();
+    let mut largest_before = 0f32;
+    for o in [XY_OUTPUT, Z_OUTPUT] {
+        let scale = model.output_quant(o).scale;
+        let (b, a) = (mean_error_steps(&before, &arch, o, n, scale), mean_error_steps(&after, &arch, o, n, scale));
+        println!("output {o}: mean int8 error before {b:?}, after {a:?} output steps");
+        largest_before = b.iter().fold(largest_before, |m, v| m.max(v.abs()));
+        assert!(a.iter().all(|v| v.abs() <= 0.25), "output {o}: mean error {a:?} steps after correction");
+    }
+    assert!(largest_before >= 0.4, "nothing to correct: the test network needs a larger mean error");
+}

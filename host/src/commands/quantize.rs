@@ -10,7 +10,9 @@ use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 use crate::eval::pipeline::{Input, PoseInputArgs};
 use crate::float::FloatNet;
 use crate::inspect;
-use crate::quantize::{Calibration, IMAGE_INPUT, RangeMethod, SeededExport, export, export_seeded};
+use crate::quantize::{
+    Calibration, IMAGE_INPUT, RangeMethod, SeededExport, export, export_bias_corrected, export_seeded,
+};
 use crate::train::data::Dataset;
 
 /// Options of `orbpose quantize`.
@@ -42,6 +44,10 @@ pub struct QuantizeArgs {
     /// Upper percentile of each activation range (100: min/max).
     #[arg(long, default_value_t = 99.99)]
     pub percentile: f32,
+    /// Empirical bias correction on the calibration images: each layer's
+    /// mean int8 error, measured in graph order, comes off its bias.
+    #[arg(long, requires = "checkpoint")]
+    pub bias_correction: bool,
     /// Where to write the blob (the manifest goes beside it as `.json`).
     #[arg(long)]
     pub out: PathBuf,
@@ -116,10 +122,14 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let x =
                 crate::parity::images_to_nchw(&pixels, n, s.h, s.w, s.c, &Device::Cpu).map_err(|e| e.to_string())?;
             let calib = Calibration::measure(&net, &[x], method).map_err(|e| e.to_string())?;
-            let blob = export(&net, &calib, IMAGE_INPUT).map_err(|e| e.to_string())?;
+            let blob = if a.bias_correction {
+                export_bias_corrected(&net, &calib, &pixels, n).map_err(|e| e.to_string())?.0
+            } else {
+                export(&net, &calib, IMAGE_INPUT).map_err(|e| e.to_string())?
+            };
             (
                 blob,
-                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.pose_input.fusion, "input": a.pose_input.input.name() }),
+                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.pose_input.fusion, "input": a.pose_input.input.name(), "bias_correction": a.bias_correction }),
             )
         }
         (None, Some(seed)) => {
