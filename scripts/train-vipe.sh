@@ -16,6 +16,13 @@
 #                        (default 100)
 #   DARK_EPOCHS          further pose epochs on the 14,900 pairs plus 3,000
 #                        dark-scene pairs (default 2: the shipped weights)
+#   SETTLE_EPOCHS        then epochs on the same pairs at a lower rate
+#                        (default 1: the shipped weights)
+#   SETTLE_LR            their base learning rate (default 1.95e-4: the
+#                        schedule's decay, x0.8 every 7 epochs, makes it
+#                        1.0e-4 at epoch 25)
+#   CALIBRATION_IMAGES   training pairs that calibrate and bias-correct the
+#                        pose network's quantisation (default 256)
 #
 # Every stage checkpoints after each epoch and is resumed when the script is
 # run again, so it can be stopped at any time. Seeds: training split seed 1,
@@ -32,6 +39,9 @@ pose_lr=${POSE_LR:-5e-4}
 fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
 dark_epochs=${DARK_EPOCHS:-2}
+settle_epochs=${SETTLE_EPOCHS:-1}
+settle_lr=${SETTLE_LR:-1.95e-4}
+calibration_images=${CALIBRATION_IMAGES:-256}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
 mkdir -p "$work" weights/blobs
 
@@ -61,6 +71,12 @@ mkdir -p "$work" weights/blobs
 "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
     --data "$work/dark-train" --epochs $((pose_epochs + fine_epochs + dark_epochs)) --lr "$pose_lr" \
     --position-weight "$position_weight" --out "$work/pose.safetensors" --resume
+# Then at about 1e-4, the paper's rate: at 5e-4 the next epoch made the
+# held-out errors worse (float E_pos 153 mm against 96), at 1e-4 better
+# (70.6 mm).
+"${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
+    --data "$work/dark-train" --epochs $((pose_epochs + fine_epochs + dark_epochs + settle_epochs)) \
+    --lr "$settle_lr" --position-weight "$position_weight" --out "$work/pose.safetensors" --resume
 
 # The float checkpoints ship beside the blobs (the float column of the
 # evaluation, and what the blobs were quantised from).
@@ -74,8 +90,11 @@ done
 ckpt=weights/checkpoints
 "${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$ckpt/vipe-fusion.safetensors" --calibration "$work/train" \
     --out weights/blobs/vipe-fusion.blob
+# Bias correction takes int8's drift off the position heads (without it the
+# int8 E_pos was 42 % over float, with it 9.6 %).
 "${orbpose[@]}" quantize --model vipe-pose --checkpoint "$ckpt/vipe-pose.safetensors" --calibration "$work/train" \
-    --fusion "$ckpt/vipe-fusion.safetensors" --out weights/blobs/vipe-pose.blob
+    --fusion "$ckpt/vipe-fusion.safetensors" --images "$calibration_images" --bias-correction \
+    --out weights/blobs/vipe-pose.blob
 # The figures the accuracy regression test holds the shipped weights to.
 [ -f "$work/render64/manifest.json" ] || "${orbpose[@]}" render --out "$work/render64" --split test --seed 3 --count 64 \
     --downscale 4 --quiet
