@@ -419,7 +419,7 @@ pub fn export_bias_corrected(
         let quant = model.quant(l.output);
         let channels = arch.shape(l.output).c;
         let (mut sum, mut count) = (vec![0f64; channels], vec![0u64; channels]);
-        let float = reference.tensors[usize::from(l.output)].permute((0, 2, 3, 1))?.contiguous()?;
+        let float = &reference.tensors[usize::from(l.output)];
         for (k, input) in inputs.iter().enumerate() {
             model.input_mut(&mut arena)?.copy_from_slice(input);
             let mut out = Vec::new();
@@ -428,7 +428,7 @@ pub fn export_bias_corrected(
                     out = o.to_vec();
                 }
             })?;
-            let f = float.get(k)?.flatten_all()?.to_vec1::<f32>()?;
+            let f = crate::parity::nhwc_item(float, k)?;
             for (e, (&q, &f)) in out.iter().zip(&f).enumerate() {
                 if relu && (i32::from(q) <= quant.zero_point || f <= 0.0) {
                     continue;
