@@ -223,7 +223,10 @@ pub fn evaluate_with(
 }
 
 /// ADD(-S) per object and overall for one estimate (`pick`), as JSON;
-/// a failed estimate counts as wrong.
+/// a failed estimate counts as wrong. Per object also the recall with each
+/// half of the estimate alone (its rotation with the true translation, the
+/// true rotation with its translation: which half fails the threshold) and
+/// its mean translation and depth errors.
 fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult) -> Option<RigidPose>) -> Value {
     let mut per_object = Vec::new();
     let (mut correct, mut total) = (0.0, 0usize);
@@ -235,7 +238,30 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
         let poses: Vec<(RigidPose, RigidPose)> = mine.iter().filter_map(|r| pick(r).map(|e| (e, r.truth))).collect();
         let failed = mine.len() - poses.len();
         let s: Option<AddScore> = add::score(&model.points, model.symmetric, &poses);
-        let recall = s.map_or(0.0, |s| s.recall * s.poses as f64 / mine.len() as f64);
+        let recall_of = |s: Option<AddScore>| s.map_or(0.0, |s| s.recall * s.poses as f64 / mine.len() as f64);
+        let recall = recall_of(s);
+        // Which half fails: the estimate's rotation with the true translation,
+        // and the true rotation with the estimate's translation.
+        let swapped = |rotation_from_estimate: bool| {
+            let mixed: Vec<(RigidPose, RigidPose)> = poses
+                .iter()
+                .map(|&(e, t)| {
+                    let pose = if rotation_from_estimate {
+                        RigidPose { rotation: e.rotation, translation: t.translation }
+                    } else {
+                        RigidPose { rotation: t.rotation, translation: e.translation }
+                    };
+                    (pose, t)
+                })
+                .collect();
+            recall_of(add::score(&model.points, model.symmetric, &mixed))
+        };
+        let translation_mm = |f: fn([f32; 3], [f32; 3]) -> f32| {
+            let n = poses.len().max(1) as f64;
+            (!poses.is_empty()).then(|| {
+                poses.iter().map(|(e, t)| f64::from(f(e.translation, t.translation))).sum::<f64>() * 1000.0 / n
+            })
+        };
         correct += recall * mine.len() as f64;
         total += mine.len();
         per_object.push(json!({
@@ -246,6 +272,12 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             "failed": failed,
             "recall": recall,
             "mean_error_mm": s.map(|s| 1000.0 * s.mean_error),
+            "rotation_only_recall": swapped(true),
+            "translation_only_recall": swapped(false),
+            "mean_translation_error_mm": translation_mm(|e, t| {
+                ((e[0] - t[0]).powi(2) + (e[1] - t[1]).powi(2) + (e[2] - t[2]).powi(2)).sqrt()
+            }),
+            "mean_depth_error_mm": translation_mm(|e, t| (e[2] - t[2]).abs()),
             "diameter_mm": 1000.0 * f64::from(model.diameter_m),
         }));
     }
@@ -358,6 +390,28 @@ mod tests {
         .unwrap();
         let r = report(set, &flipped, "flipped");
         assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
+        // The split into halves names the wrong one: with the true rotation
+        // every flipped estimate is right, with its own rotation few are.
+        let halves = |r: &Value, key: &str| {
+            let objects = r["network"]["per_object"].as_array().unwrap().clone();
+            let n: f64 = objects.iter().map(|o| o["instances"].as_f64().unwrap()).sum();
+            objects.iter().map(|o| o[key].as_f64().unwrap() * o["instances"].as_f64().unwrap()).sum::<f64>() / n
+        };
+        assert_eq!(halves(&r, "translation_only_recall"), 1.0, "{r:#}");
+        assert!(halves(&r, "rotation_only_recall") < 0.5, "{r:#}");
+        // And a depth 30 % too far the other way round.
+        let far = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| {
+            let mut o = oracle(set, i, s);
+            o.rt[11] *= 1.3;
+            Ok(o)
+        })
+        .unwrap();
+        let r = report(set, &far, "far");
+        assert_eq!(halves(&r, "rotation_only_recall"), 1.0, "{r:#}");
+        assert!(halves(&r, "translation_only_recall") < 0.5, "{r:#}");
+        assert!(halves(&r, "mean_depth_error_mm") > 100.0, "{r:#}");
+        let perfect = report(set, &results, "oracle");
+        assert!(halves(&perfect, "mean_translation_error_mm") < 1.0, "{perfect:#}");
     }
 
     /// The detection report and the box matching agree with the truth:
