@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# Renders the multi-object scenes with ground truth, trains the implicit
+# pose network (I-FPN + DP-PnP) and its detector, quantises both, evaluates
+# the int8 networks on held-out scenes and writes the shipped blobs with
+# their manifests and evaluations into weights/blobs/.
+#
+#   WORK             scratch folder (default /tmp/orbpose-implicit)
+#   SCENES           training scenes (default 3000)
+#   POSE_EPOCHS      pose epochs at the base rate 1e-3 (default 8)
+#   SETTLE_EPOCHS    further pose epochs at SETTLE_LR (default 3: the
+#                    shipped weights)
+#   SETTLE_LR        their base rate (default 2.5e-4: the schedule's x0.8
+#                    every 7 epochs makes it 2e-4 from epoch 8)
+#   DETECT_EPOCHS    detector epochs at 1e-3 (default 15: the shipped
+#                    weights)
+#
+# Each stage checkpoints after every epoch and resumes when the script is
+# run again. Seeds: training scenes seed 1 (train split), test scenes seed 2
+# and the accuracy test's render seed 4 (test split, never used in
+# training), weights and shuffling seed 1. The VIPE fusion checkpoint in
+# weights/checkpoints/ fuses every pair (scripts/train-vipe.sh makes it).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+work=${WORK:-/tmp/orbpose-implicit}
+scenes=${SCENES:-3000}
+pose_epochs=${POSE_EPOCHS:-8}
+settle_epochs=${SETTLE_EPOCHS:-3}
+settle_lr=${SETTLE_LR:-2.5e-4}
+detect_epochs=${DETECT_EPOCHS:-15}
+orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
+ckpt=weights/checkpoints
+fusion=(--fusion "$ckpt/vipe-fusion.safetensors")
+mkdir -p "$work" weights/blobs
+
+gt=(--regions 16 --downscale 4 --quiet)
+[ -f "$work/train/manifest.json" ] || "${orbpose[@]}" render --out "$work/train" --split train --seed 1 \
+    --count "$scenes" --objects multi "${gt[@]}"
+[ -f "$work/test-single/manifest.json" ] || "${orbpose[@]}" render --out "$work/test-single" --split test --seed 2 \
+    --count 300 --ground-truth "${gt[@]}"
+[ -f "$work/test-multi/manifest.json" ] || "${orbpose[@]}" render --out "$work/test-multi" --split test --seed 2 \
+    --count 300 --objects multi "${gt[@]}"
+[ -f "$work/render40/manifest.json" ] || "${orbpose[@]}" render --out "$work/render40" --split test --seed 4 \
+    --count 40 --objects multi "${gt[@]}"
+
+# The paper's loss weights (the defaults) at 1e-3, then at 2e-4: at 1e-3 the
+# pose swung from epoch to epoch (int8 single-object ADD 25.0 % after epoch
+# 8, 16.3 % after 10); at 2e-4 every epoch improved it.
+"${orbpose[@]}" train --stage implicit-pose --data "$work/train" "${fusion[@]}" --epochs "$pose_epochs" \
+    --out "$work/pose.safetensors" --resume
+"${orbpose[@]}" train --stage implicit-pose --data "$work/train" "${fusion[@]}" \
+    --epochs $((pose_epochs + settle_epochs)) --lr "$settle_lr" --out "$work/pose.safetensors" --resume
+"${orbpose[@]}" train --stage implicit-detect --data "$work/train" "${fusion[@]}" --epochs "$detect_epochs" \
+    --out "$work/detect.safetensors" --resume
+
+# The float checkpoints ship beside the blobs, with their sidecars (options,
+# per-epoch losses, last command).
+for net in pose detect; do
+    cp "$work/$net.safetensors" "$ckpt/implicit-$net.safetensors"
+    cp "$work/$net.json" "$ckpt/implicit-$net.json"
+done
+for net in pose detect; do
+    "${orbpose[@]}" quantize --model "implicit-$net" --checkpoint "$ckpt/implicit-$net.safetensors" \
+        --calibration "$work/train" "${fusion[@]}" --out "weights/blobs/implicit-$net.blob"
+done
+
+blob=(--blob weights/blobs/implicit-pose.blob "${fusion[@]}")
+"${orbpose[@]}" eval-implicit --data "$work/test-single" "${blob[@]}" --json >weights/blobs/implicit-eval-single.json
+"${orbpose[@]}" eval-implicit --data "$work/test-multi" "${blob[@]}" --json >weights/blobs/implicit-eval-multi.json
+# The figures host/tests/implicit_accuracy.rs holds the shipped blob to.
+"${orbpose[@]}" eval-implicit --data "$work/render40" "${blob[@]}" --json >weights/blobs/implicit-eval-render40.json
+"${orbpose[@]}" eval-implicit --data "$work/test-multi" "${blob[@]}" \
+    --detector-blob weights/blobs/implicit-detect.blob --json >weights/blobs/implicit-eval-multi-detected.json
+"${orbpose[@]}" eval-implicit --data "$work/test-multi" "${blob[@]}" --detector-blob weights/blobs/implicit-detect.blob
