@@ -27,7 +27,8 @@ fn apply(pose: &RigidPose, p: [f32; 3]) -> [f64; 3] {
     })
 }
 
-fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+/// Euclidean distance between two points.
+pub(crate) fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
     a.iter().zip(&b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
 }
 

@@ -256,10 +256,11 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
                 .collect();
             recall_of(add::score(&model.points, model.symmetric, &mixed))
         };
-        let translation_mm = |f: fn([f32; 3], [f32; 3]) -> f32| {
-            let n = poses.len().max(1) as f64;
+        let translation_mm = |f: fn([f64; 3], [f64; 3]) -> f64| {
             (!poses.is_empty()).then(|| {
-                poses.iter().map(|(e, t)| f64::from(f(e.translation, t.translation))).sum::<f64>() * 1000.0 / n
+                let sum: f64 =
+                    poses.iter().map(|(e, t)| f(e.translation.map(f64::from), t.translation.map(f64::from))).sum();
+                sum * 1000.0 / poses.len() as f64
             })
         };
         correct += recall * mine.len() as f64;
@@ -274,9 +275,7 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             "mean_error_mm": s.map(|s| 1000.0 * s.mean_error),
             "rotation_only_recall": swapped(true),
             "translation_only_recall": swapped(false),
-            "mean_translation_error_mm": translation_mm(|e, t| {
-                ((e[0] - t[0]).powi(2) + (e[1] - t[1]).powi(2) + (e[2] - t[2]).powi(2)).sqrt()
-            }),
+            "mean_translation_error_mm": translation_mm(add::distance),
             "mean_depth_error_mm": translation_mm(|e, t| (e[2] - t[2]).abs()),
             "diameter_mm": 1000.0 * f64::from(model.diameter_m),
         }));
