@@ -43,13 +43,23 @@ pub const ADD_LEFT_SHIFT: i32 = 20;
 
 /// Calibrated ranges: per tensor, and per layer for the values inside it
 /// that the int8 kernel quantises on their own
-/// ([`Activations::internals`]).
+/// ([`Activations::internals`]); and the channels that never carried a
+/// value.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Calibration {
     /// `(lo, hi)` per tensor id.
     pub tensors: Vec<(f32, f32)>,
     /// `(lo, hi)` of each internal value, by layer index.
     pub internals: Vec<Vec<(f32, f32)>>,
+    /// Per tensor id, per channel: exactly 0 at every position of every
+    /// calibration input (a dead ReLU unit). The exporter zeroes the
+    /// weights that read such a channel: they add nothing to any output on
+    /// these inputs, but one large weight on a dead input sets the whole
+    /// output channel's weight scale, and rounds every live weight beside
+    /// it more coarsely (on the shipped VIPE pose network the Y head's
+    /// scale was 5× what its live weights needed). Empty: nothing is
+    /// zeroed.
+    pub silent: Vec<Vec<bool>>,
 }
 
 /// Errors of quantisation.
@@ -115,10 +125,18 @@ impl Calibration {
         let arch = net.arch();
         let mut samples: Vec<Vec<f32>> = vec![Vec::new(); arch.tensor_count()];
         let mut internals: Vec<Vec<Vec<f32>>> = vec![Vec::new(); arch.layer_count()];
+        let mut silent: Vec<Vec<bool>> = (0..arch.tensor_count()).map(|t| vec![true; arch.shape(t as u8).c]).collect();
         for input in inputs {
             let acts: Activations = net.forward(input, false)?;
             for (s, t) in samples.iter_mut().zip(&acts.tensors) {
                 s.extend(t.flatten_all()?.to_vec1::<f32>()?);
+            }
+            for (quiet, t) in silent.iter_mut().zip(&acts.tensors) {
+                // NCHW: the largest magnitude of each channel.
+                let peak = t.abs()?.transpose(0, 1)?.flatten_from(1)?.max(1)?.to_vec1::<f32>()?;
+                for (q, p) in quiet.iter_mut().zip(peak) {
+                    *q &= p == 0.0;
+                }
             }
             for (slots, values) in internals.iter_mut().zip(&acts.internals) {
                 slots.resize_with(values.len(), Vec::new);
@@ -130,7 +148,26 @@ impl Calibration {
         Ok(Self {
             tensors: samples.iter_mut().map(|s| range_of(s, method)).collect(),
             internals: internals.iter_mut().map(|l| l.iter_mut().map(|s| range_of(s, method)).collect()).collect(),
+            silent,
         })
+    }
+
+    /// Input channels of dense layers (convolutions, fully connected) of
+    /// `arch` whose weights the exporter zeroes, over all such layers.
+    #[must_use]
+    pub fn silent_dense_inputs(&self, arch: &Arch) -> usize {
+        arch.layers()
+            .iter()
+            .filter(|l| matches!(l.op, Op::Conv2d { .. } | Op::TransposeConv2d { .. } | Op::FullyConnected { .. }))
+            .map(|l| self.silent_channels(usize::from(l.inputs()[0])).iter().filter(|&&q| q).count())
+            .sum()
+    }
+
+    /// Channels of `tensor` that were silent on every calibration input
+    /// (none when [`Self::silent`] has no entry for it).
+    #[must_use]
+    pub fn silent_channels(&self, tensor: usize) -> &[bool] {
+        self.silent.get(tensor).map_or(&[], Vec::as_slice)
     }
 }
 
@@ -214,6 +251,24 @@ fn ohwi_rows(weight: &Tensor, transposed: bool, fold: &[f32]) -> Result<Vec<Vec<
     Ok(rows.into_iter().zip(fold).map(|(r, &a)| r.into_iter().map(|v| v * a).collect()).collect())
 }
 
+/// `rows` (`[out][rest]`, the input channel innermost in `rest`, as in
+/// OHWI and NHWC-flattened rows) with every weight on a `silent` input
+/// channel set to 0 ([`Calibration::silent`]). No silent channels, or a
+/// mask of another length: `rows` unchanged.
+fn without_silent_inputs(mut rows: Vec<Vec<f32>>, silent: &[bool]) -> Vec<Vec<f32>> {
+    if !silent.contains(&true) || rows.iter().any(|r| r.len() % silent.len() != 0) {
+        return rows;
+    }
+    for row in &mut rows {
+        for (w, &quiet) in row.iter_mut().zip(silent.iter().cycle()) {
+            if quiet {
+                *w = 0.0;
+            }
+        }
+    }
+    rows
+}
+
 /// The int8 blob of `net` under `calib`, with `input` the graph input's
 /// quantisation.
 pub fn export(net: &FloatNet, calib: &Calibration, input: TensorQuant) -> Result<Vec<u8>> {
@@ -252,10 +307,12 @@ fn export_shifted(net: &FloatNet, calib: &Calibration, input: TensorQuant, shift
                 let rows = ohwi_rows(weight, matches!(l.op, Op::TransposeConv2d { .. }), &a)?;
                 let folded_bias: Vec<f32> =
                     bias.to_vec1::<f32>()?.iter().zip(&a).zip(&b).map(|((c, a), b)| c * a + b).collect();
+                let rows = without_silent_inputs(rows, calib.silent_channels(x_id));
                 Some(quantize_dense(&rows, &shifted(folded_bias), in_q, out_q)?)
             }
             (Op::FullyConnected { .. }, FloatLayer::FullyConnected { weight, bias }) => {
-                Some(quantize_dense(&weight.to_vec2::<f32>()?, &shifted(bias.to_vec1::<f32>()?), in_q, out_q)?)
+                let rows = without_silent_inputs(weight.to_vec2::<f32>()?, calib.silent_channels(x_id));
+                Some(quantize_dense(&rows, &shifted(bias.to_vec1::<f32>()?), in_q, out_q)?)
             }
             _ => None,
         };

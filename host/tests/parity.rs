@@ -204,3 +204,65 @@ fn bias_correction_removes_the_mean_int8_error() {
     }
     assert!(largest_before >= 0.4, "nothing to correct: the test network needs a larger mean error");
 }
+
+#[test]
+fn weights_on_dead_units_do_not_coarsen_a_channels_scale() {
+    use candle_core::{Device, Tensor};
+    use orbpose_core::model::vipe::{PoseConfig, pose};
+    use orbpose_host::quantize::{Calibration, IMAGE_INPUT, RangeMethod, export};
+
+    // The small pose network with seeded weights and settled batch norms;
+    // then hidden unit 0 is killed (its bias far below any input) and the
+    // Y head given a weight on it 50 times its largest, as training leaves
+    // a dead ReLU unit with whatever weight it had.
+    let arch = pose(PoseConfig { height: 32, width: 40, ..PoseConfig::DEFAULT });
+    let device = Device::Cpu;
+    let varmap = candle_nn::VarMap::new();
+    let net = FloatNet::new(&arch, &varmap, 71, &device).unwrap();
+    let s = arch.shape(arch.input());
+    let n = 16;
+    let pixels = parity::synthetic_images(n, s.h, s.w, s.c, 72);
+    let x = parity::images_to_nchw(&pixels, n, s.h, s.w, s.c, &device).unwrap();
+    for _ in 0..40 {
+        net.forward(&x, true).unwrap();
+    }
+    let (hidden, head) = (arch.layer_count() - 4, arch.layer_count() - 3);
+    assert_eq!(arch.layers()[head].output, arch.outputs()[XY_OUTPUT]);
+    let head_y = {
+        let vars = varmap.data().lock().unwrap();
+        let bias = &vars[&format!("l{hidden}.bias")];
+        let mut b = bias.as_tensor().to_vec1::<f32>().unwrap();
+        b[0] = -1e4;
+        bias.set(&Tensor::new(b, &device).unwrap()).unwrap();
+        let weight = &vars[&format!("l{head}.weight")];
+        let mut w = weight.as_tensor().to_vec2::<f32>().unwrap();
+        let largest = w[1].iter().fold(0f32, |m, v| m.max(v.abs()));
+        w[1][0] = 50.0 * largest;
+        weight.set(&Tensor::new(w.clone(), &device).unwrap()).unwrap();
+        let b = vars[&format!("l{head}.bias")].as_tensor().to_vec1::<f32>().unwrap();
+        (w.swap_remove(1), b[1])
+    };
+    let calib = Calibration::measure(&net, &[x], RangeMethod::Percentile(99.99)).unwrap();
+    let hidden_tensor = usize::from(arch.layers()[hidden].output);
+    assert!(calib.silent_channels(hidden_tensor)[0], "the killed unit was not found silent");
+    assert!(calib.silent_dense_inputs(&arch) >= 1);
+    let kept = Calibration { silent: Vec::new(), ..calib.clone() };
+    // The Y head's own error: its int8 output against the float head on
+    // the int8 hidden layer (the random network's hidden layer is too
+    // noisy for the end-to-end error to show one layer's rounding).
+    let y_rms = |c: &Calibration| {
+        let blob = AlignedBlob::new(&export(&net, c, IMAGE_INPUT).unwrap());
+        let cmp = parity::compare(&net, blob.bytes(), &pixels, n).unwrap();
+        let sq: f32 = (0..n)
+            .map(|k| {
+                let h = &cmp.layers[hidden][k].int8;
+                let float_head = head_y.1 + head_y.0.iter().zip(h).map(|(w, h)| w * h).sum::<f32>();
+                (cmp.output(&arch, XY_OUTPUT, k).int8[1] - float_head).powi(2)
+            })
+            .sum();
+        (sq / n as f32).sqrt()
+    };
+    let (zeroed, plain) = (y_rms(&calib), y_rms(&kept));
+    println!("Y head's own int8 RMS error: {plain:.5} with the dead unit's weight, {zeroed:.5} without");
+    assert!(zeroed * 4.0 < plain, "zeroing the dead input's weight should cut the Y error: {zeroed} against {plain}");
+}

@@ -122,6 +122,7 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let x =
                 crate::parity::images_to_nchw(&pixels, n, s.h, s.w, s.c, &Device::Cpu).map_err(|e| e.to_string())?;
             let calib = Calibration::measure(&net, &[x], method).map_err(|e| e.to_string())?;
+            let silent = calib.silent_dense_inputs(arch);
             let blob = if a.bias_correction {
                 export_bias_corrected(&net, &calib, &pixels, n).map_err(|e| e.to_string())?.0
             } else {
@@ -129,7 +130,7 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             };
             (
                 blob,
-                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.pose_input.fusion, "input": a.pose_input.input.name(), "bias_correction": a.bias_correction }),
+                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.pose_input.fusion, "input": a.pose_input.input.name(), "bias_correction": a.bias_correction, "silent_inputs_zeroed": silent }),
             )
         }
         (None, Some(seed)) => {
