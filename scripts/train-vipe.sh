@@ -91,7 +91,8 @@ ckpt=weights/checkpoints
 "${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$ckpt/vipe-fusion.safetensors" --calibration "$work/train" \
     --out weights/blobs/vipe-fusion.blob
 # Bias correction takes int8's drift off the position heads (without it the
-# int8 E_pos was 42 % over float, with it 9.6 %).
+# int8 E_pos was 42 % over float, with it 9.6 %; with the weights on dead
+# units zeroed as well, which quantize always does, 4.2 %).
 "${orbpose[@]}" quantize --model vipe-pose --checkpoint "$ckpt/vipe-pose.safetensors" --calibration "$work/train" \
     --fusion "$ckpt/vipe-fusion.safetensors" --images "$calibration_images" --bias-correction \
     --out weights/blobs/vipe-pose.blob
