@@ -14,7 +14,7 @@ use orbpose_core::kernels::reference::Lut;
 use orbpose_core::kernels::reference::activation::LutQuant;
 use orbpose_core::kernels::reference::implicit::{encoding_len, query_axis};
 use orbpose_core::model::blob::{self, EntrySpec, ModelError};
-use orbpose_core::model::{Arch, Op, TensorQuant, implicit_frequency};
+use orbpose_core::model::{Arch, Op, TensorId, TensorQuant, implicit_frequency};
 use orbpose_core::quant::{Requant, quantize_multiplier};
 
 use crate::float::{Activations, FloatLayer, FloatNet};
@@ -57,8 +57,10 @@ pub struct Calibration {
     /// these inputs, but one large weight on a dead input sets the whole
     /// output channel's weight scale, and rounds every live weight beside
     /// it more coarsely (on the shipped VIPE pose network the Y head's
-    /// scale was 5× what its live weights needed). Empty: nothing is
-    /// zeroed.
+    /// scale was 5× what its live weights needed). Never the graph input's
+    /// channels: those are data (an image plane, or a class plane that the
+    /// calibration inputs happen not to use), not learned units. Empty:
+    /// nothing is zeroed.
     pub silent: Vec<Vec<bool>>,
 }
 
@@ -125,7 +127,9 @@ impl Calibration {
         let arch = net.arch();
         let mut samples: Vec<Vec<f32>> = vec![Vec::new(); arch.tensor_count()];
         let mut internals: Vec<Vec<Vec<f32>>> = vec![Vec::new(); arch.layer_count()];
-        let mut silent: Vec<Vec<bool>> = (0..arch.tensor_count()).map(|t| vec![true; arch.shape(t as u8).c]).collect();
+        let mut silent: Vec<Vec<bool>> = (0..arch.tensor_count())
+            .map(|t| vec![t != usize::from(arch.input()); arch.shape(t as TensorId).c])
+            .collect();
         for input in inputs {
             let acts: Activations = net.forward(input, false)?;
             for (s, t) in samples.iter_mut().zip(&acts.tensors) {

@@ -245,6 +245,13 @@ fn weights_on_dead_units_do_not_coarsen_a_channels_scale() {
     let calib = Calibration::measure(&net, &[x], RangeMethod::Percentile(99.99)).unwrap();
     let hidden_tensor = usize::from(arch.layers()[hidden].output);
     assert!(calib.silent_channels(hidden_tensor)[0], "the killed unit was not found silent");
+    // An input plane that is 0 throughout (blue at pixel 128) is data, not
+    // a dead unit: never zeroed.
+    let mut blue_off = pixels.clone();
+    blue_off.iter_mut().skip(2).step_by(3).for_each(|p| *p = 128);
+    let blue_off = parity::images_to_nchw(&blue_off, n, s.h, s.w, s.c, &device).unwrap();
+    let blue_off = Calibration::measure(&net, &[blue_off], RangeMethod::Percentile(99.99)).unwrap();
+    assert!(!blue_off.silent_channels(usize::from(arch.input()))[2], "an input plane counted as a dead unit");
     assert!(calib.silent_dense_inputs(&arch) >= 1);
     let kept = Calibration { silent: Vec::new(), ..calib.clone() };
     // The Y head's own error: its int8 output against the float head on
