@@ -17,7 +17,9 @@
 #   DARK_EPOCHS          further pose epochs on the 14,900 pairs plus 3,000
 #                        dark-scene pairs (default 2: the shipped weights)
 #   SETTLE_EPOCHS        then epochs on the same pairs at a lower rate
-#                        (default 1: the shipped weights)
+#                        (default 3: the shipped weights; the first is run
+#                        on its own and the rest resumed from it, as the
+#                        shipped run was, Adam starting afresh at each)
 #   SETTLE_LR            their base learning rate (default 1.95e-4: the
 #                        schedule's decay, x0.8 every 7 epochs, makes it
 #                        1.0e-4 at epoch 25)
@@ -39,7 +41,7 @@ pose_lr=${POSE_LR:-5e-4}
 fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
 dark_epochs=${DARK_EPOCHS:-2}
-settle_epochs=${SETTLE_EPOCHS:-1}
+settle_epochs=${SETTLE_EPOCHS:-3}
 settle_lr=${SETTLE_LR:-1.95e-4}
 calibration_images=${CALIBRATION_IMAGES:-256}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
@@ -73,10 +75,13 @@ mkdir -p "$work" weights/blobs
     --position-weight "$position_weight" --out "$work/pose.safetensors" --resume
 # Then at about 1e-4, the paper's rate: at 5e-4 the next epoch made the
 # held-out errors worse (float E_pos 153 mm against 96), at 1e-4 better
-# (70.6 mm).
-"${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
-    --data "$work/dark-train" --epochs $((pose_epochs + fine_epochs + dark_epochs + settle_epochs)) \
-    --lr "$settle_lr" --position-weight "$position_weight" --out "$work/pose.safetensors" --resume
+# (70.6 mm, then 69.5 and 68.4 mm; E_ori 4.38°, 4.02°, 3.55°).
+settled=$((pose_epochs + fine_epochs + dark_epochs))
+for until in $((settled + (settle_epochs > 0))) $((settled + settle_epochs)); do
+    "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
+        --data "$work/dark-train" --epochs "$until" --lr "$settle_lr" --position-weight "$position_weight" \
+        --out "$work/pose.safetensors" --resume
+done
 
 # The float checkpoints ship beside the blobs (the float column of the
 # evaluation, and what the blobs were quantised from).
