@@ -77,7 +77,10 @@ mkdir -p "$work" weights/blobs
 # held-out errors worse (float E_pos 153 mm against 96), at 1e-4 better
 # (70.6 mm, then 69.5 and 68.4 mm; E_ori 4.38°, 4.02°, 3.55°).
 settled=$((pose_epochs + fine_epochs + dark_epochs))
-for until in $((settled + (settle_epochs > 0))) $((settled + settle_epochs)); do
+settle_until=()
+[ "$settle_epochs" -ge 1 ] && settle_until+=($((settled + 1)))
+[ "$settle_epochs" -ge 2 ] && settle_until+=($((settled + settle_epochs)))
+for until in "${settle_until[@]}"; do
     "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
         --data "$work/dark-train" --epochs "$until" --lr "$settle_lr" --position-weight "$position_weight" \
         --out "$work/pose.safetensors" --resume
