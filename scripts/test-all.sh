@@ -63,7 +63,10 @@ step "tests (unit, property, conformance, blob, int8-vs-float parity; figures sh
 cargo test --locked --workspace --exclude orbpose-tests -- --show-output
 
 step "tests: host-vs-QEMU parity (prints each board's instruction count)"
-cargo test --locked -p orbpose-tests -- --nocapture
+# --workspace keeps the feature set of the step above (core's dev-dependencies
+# turn on getrandom's std, which candle and the host crate see); `-p
+# orbpose-tests` alone resolves features afresh and rebuilds them (~110 s).
+cargo test --locked --workspace --test qemu --test report -- --nocapture
 
 step "fuzz (${fuzz_seconds}s per target)"
 # Seed the blob target with a real exported blob, truncated and bit-flipped.
