@@ -72,8 +72,12 @@ step "fuzz (${fuzz_seconds}s per target)"
 # Seed the blob target with a real exported blob, truncated and bit-flipped.
 seeds=fuzz/corpus/blob
 mkdir -p "$seeds"
+# The orbpose binary the test step built for the host's integration tests:
+# `cargo run -p orbpose-host` would resolve features for that package alone
+# and rebuild the host crate and candle first.
+orbpose_bin="${CARGO_TARGET_DIR:-target}/debug/orbpose"
 for model in vipe-fusion test-net; do
-    cargo run --locked -q -p orbpose-host --bin orbpose -- quantize --model "$model" --init-seed 7 --out "$seeds/$model.blob"
+    "$orbpose_bin" quantize --model "$model" --init-seed 7 --out "$seeds/$model.blob"
 done
 python3 - "$seeds" <<'PY'
 import sys, pathlib
