@@ -16,13 +16,17 @@
 #                        (default 100)
 #   DARK_EPOCHS          further pose epochs on the 14,900 pairs plus 3,000
 #                        dark-scene pairs (default 2: the shipped weights)
-#   SETTLE_EPOCHS        then epochs on the same pairs at a lower rate
-#                        (default 3: the shipped weights; the first is run
-#                        on its own and the rest resumed from it, as the
-#                        shipped run was, Adam starting afresh at each)
+#   SETTLE_RUNS          then epochs on the same pairs at a lower rate, as
+#                        runs of so many epochs each, every run resumed from
+#                        the last with Adam starting afresh (default "1 2 3":
+#                        the shipped weights, epochs 25, 26-27 and 28-30,
+#                        run as they were)
 #   SETTLE_LR            their base learning rate (default 1.95e-4: the
 #                        schedule's decay, x0.8 every 7 epochs, makes it
 #                        1.0e-4 at epoch 25)
+#   AVERAGE_EPOCHS       the shipped pose checkpoint is the mean of the
+#                        weights of the last so many epochs (`orbpose
+#                        average`; default 4: epochs 27-30; 1: the last as is)
 #   CALIBRATION_IMAGES   training pairs that calibrate and bias-correct the
 #                        pose network's quantisation (default 256)
 #
@@ -41,7 +45,8 @@ pose_lr=${POSE_LR:-5e-4}
 fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
 dark_epochs=${DARK_EPOCHS:-2}
-settle_epochs=${SETTLE_EPOCHS:-3}
+settle_runs=${SETTLE_RUNS:-1 2 3}
+average_epochs=${AVERAGE_EPOCHS:-4}
 settle_lr=${SETTLE_LR:-1.95e-4}
 calibration_images=${CALIBRATION_IMAGES:-256}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
@@ -75,26 +80,41 @@ mkdir -p "$work" weights/blobs
     --position-weight "$position_weight" --out "$work/pose.safetensors" --resume
 # Then at about 1e-4, the paper's rate: at 5e-4 the next epoch made the
 # held-out errors worse (float E_pos 153 mm against 96), at 1e-4 better
-# (70.6 mm, then 69.5 and 68.4 mm; E_ori 4.38°, 4.02°, 3.55°).
-settled=$((pose_epochs + fine_epochs + dark_epochs))
-settle_until=()
-[ "$settle_epochs" -ge 1 ] && settle_until+=($((settled + 1)))
-[ "$settle_epochs" -ge 2 ] && settle_until+=($((settled + settle_epochs)))
-for until in "${settle_until[@]}"; do
+# (epochs 25-30: 70.6, 69.5, 68.4, 72.5, 66.1, 66.2 mm; E_ori 4.38, 4.02,
+# 3.55, 3.58, 3.46, 3.31°).
+until=$((pose_epochs + fine_epochs + dark_epochs))
+settle_total=0
+for run in $settle_runs; do settle_total=$((settle_total + run)); done
+if [ "$average_epochs" -gt "$settle_total" ]; then
+    echo "AVERAGE_EPOCHS=$average_epochs: only the $settle_total settle epochs keep their checkpoints" >&2
+    exit 2
+fi
+for run in $settle_runs; do
+    until=$((until + run))
     "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
         --data "$work/dark-train" --epochs "$until" --lr "$settle_lr" --position-weight "$position_weight" \
-        --out "$work/pose.safetensors" --resume
+        --out "$work/pose.safetensors" --resume --keep-epochs
 done
+# Then the mean of the last epochs' weights (stochastic weight averaging
+# over epochs at the low rate): epochs 27-30 averaged gave float E_pos
+# 59.8 mm against 66.2 mm for epoch 30 alone, E_ori 3.34 against 3.31°.
+shipped_pose="$work/pose.safetensors"
+if [ "$average_epochs" -gt 1 ]; then
+    averaged=()
+    for ((e = until - average_epochs + 1; e <= until; e++)); do averaged+=("$work/pose.e$e.safetensors"); done
+    "${orbpose[@]}" average --out "$work/pose-average.safetensors" "${averaged[@]}"
+    shipped_pose="$work/pose-average.safetensors"
+fi
 
 # The float checkpoints ship beside the blobs (the float column of the
 # evaluation, and what the blobs were quantised from).
 mkdir -p weights/checkpoints
 # Their JSON sidecars hold each stage's options, per-epoch losses and last
 # command.
-for net in fusion pose; do
-    cp "$work/$net.safetensors" "weights/checkpoints/vipe-$net.safetensors"
-    cp "$work/$net.json" "weights/checkpoints/vipe-$net.json"
-done
+cp "$work/fusion.safetensors" weights/checkpoints/vipe-fusion.safetensors
+cp "$work/fusion.json" weights/checkpoints/vipe-fusion.json
+cp "$shipped_pose" weights/checkpoints/vipe-pose.safetensors
+cp "${shipped_pose%.safetensors}.json" weights/checkpoints/vipe-pose.json
 ckpt=weights/checkpoints
 "${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$ckpt/vipe-fusion.safetensors" --calibration "$work/train" \
     --out weights/blobs/vipe-fusion.blob
