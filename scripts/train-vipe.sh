@@ -82,7 +82,7 @@ mkdir -p "$work" weights/blobs
 # held-out errors worse (float E_pos 153 mm against 96), at 1e-4 better
 # (epochs 25-30: 70.6, 69.5, 68.4, 72.5, 66.1, 66.2 mm; E_ori 4.38, 4.02,
 # 3.55, 3.58, 3.46, 3.31°).
-until=$((pose_epochs + fine_epochs + dark_epochs))
+reached=$((pose_epochs + fine_epochs + dark_epochs))
 settle_total=0
 for run in $settle_runs; do settle_total=$((settle_total + run)); done
 if [ "$average_epochs" -gt "$settle_total" ]; then
@@ -90,9 +90,9 @@ if [ "$average_epochs" -gt "$settle_total" ]; then
     exit 2
 fi
 for run in $settle_runs; do
-    until=$((until + run))
+    reached=$((reached + run))
     "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
-        --data "$work/dark-train" --epochs "$until" --lr "$settle_lr" --position-weight "$position_weight" \
+        --data "$work/dark-train" --epochs "$reached" --lr "$settle_lr" --position-weight "$position_weight" \
         --out "$work/pose.safetensors" --resume --keep-epochs
 done
 # Then the mean of the last epochs' weights (stochastic weight averaging
@@ -101,7 +101,7 @@ done
 shipped_pose="$work/pose.safetensors"
 if [ "$average_epochs" -gt 1 ]; then
     averaged=()
-    for ((e = until - average_epochs + 1; e <= until; e++)); do averaged+=("$work/pose.e$e.safetensors"); done
+    for ((e = reached - average_epochs + 1; e <= reached; e++)); do averaged+=("$work/pose.e$e.safetensors"); done
     "${orbpose[@]}" average --out "$work/pose-average.safetensors" "${averaged[@]}"
     shipped_pose="$work/pose-average.safetensors"
 fi
