@@ -63,6 +63,16 @@ pub struct TrainArgs {
     /// (for `orbpose average`).
     #[arg(long)]
     pub keep_epochs: bool,
+    /// Start a fresh run from this checkpoint for every layer its network
+    /// shares with the one trained (same operator and shapes, in order; the
+    /// rest keep their seeded weights), e.g. an ablation variant from the
+    /// shipped weights. A run that `--resume`s its own checkpoint ignores it.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// The description `--init`'s checkpoint was trained as (default: the
+    /// one trained).
+    #[arg(long, requires = "init")]
+    pub init_model: Option<String>,
 }
 
 /// Options of `orbpose average`.
@@ -129,7 +139,7 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     let name = a.model.as_deref().unwrap_or(if fusion_stage { "vipe-fusion" } else { "vipe-pose" });
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
     let data = Dataset::load_all(&a.data, GRID_WIDTH, GRID_HEIGHT, a.limit)?;
-    let opts = options(a, if fusion_stage { 1e-3 } else { 1e-4 })?;
+    let opts = options(a, name, if fusion_stage { 1e-3 } else { 1e-4 })?;
     let folders: Vec<String> = a.data.iter().map(|d| d.display().to_string()).collect();
     eprintln!("{name}: {} pairs from {}", data.samples.len(), folders.join(" + "));
     let report = if fusion_stage {
@@ -142,8 +152,17 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// The common options; creates the checkpoint's folder.
-fn options(a: &TrainArgs, default_lr: f64) -> Result<TrainOptions, String> {
+/// The common options; creates the checkpoint's folder. `model`: the
+/// description trained.
+fn options(a: &TrainArgs, model: &str, default_lr: f64) -> Result<TrainOptions, String> {
+    let init = match &a.init {
+        None => None,
+        Some(checkpoint) => {
+            let name = a.init_model.as_deref().unwrap_or(model);
+            let arch = *inspect::arch_by_name(name).ok_or_else(|| format!("--init-model: unknown model `{name}`"))?;
+            Some(train::init::WarmStart { checkpoint: checkpoint.clone(), arch })
+        }
+    };
     if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
     }
@@ -159,6 +178,7 @@ fn options(a: &TrainArgs, default_lr: f64) -> Result<TrainOptions, String> {
         progress: true,
         position_weight: a.position_weight,
         keep_epochs: a.keep_epochs,
+        init,
     })
 }
 
@@ -187,7 +207,7 @@ fn run_detector(a: &TrainArgs) -> Result<(), String> {
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
     let set = gt_folder(a)?;
     let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
-    let opts = options(a, 1e-3)?;
+    let opts = options(a, name, 1e-3)?;
     eprintln!("{name}: {} pairs, {} instances from {}", set.pairs.len(), set.instances.len(), a.data[0].display());
     let report = detect::train_detector(arch, &set, &images, &opts, &detect::DetectTrainConfig::DEFAULT)?.1;
     print_report(name, &report, a);
@@ -202,7 +222,7 @@ fn run_implicit(a: &TrainArgs) -> Result<(), String> {
     let set = gt_folder(a)?;
     let dir = &a.data[0];
     let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
-    let opts = options(a, 1e-3)?;
+    let opts = options(a, name, 1e-3)?;
     let cfg = implicit_train::PoseTrainConfig {
         weights: loss_weights(&a.loss_weights)?,
         ..implicit_train::PoseTrainConfig::DEFAULT

@@ -140,7 +140,7 @@ pub fn train_detector(
     cfg: &DetectTrainConfig,
 ) -> Result<(FloatNet, TrainReport)> {
     let device = Device::Cpu;
-    let (net, varmap, losses) = start(arch, opts, &device)?;
+    let (net, varmap, history) = start(arch, opts, &device)?;
     let input = arch.shape(arch.input());
     let (rows, cols, objects) = grid(arch);
     if set.objects.len() > objects {
@@ -158,7 +158,7 @@ pub fn train_detector(
     let stride = DETECTOR_STRIDE as f64;
     let cells = rows * cols;
     let net_ref = &net;
-    let report = run_epochs("implicit-detect", set.pairs.len(), opts, &net, &varmap, losses, |batch| {
+    let report = run_epochs("implicit-detect", set.pairs.len(), opts, &net, &varmap, history, |batch| {
         let n = batch.len();
         let pixels: Vec<u8> = batch.iter().flat_map(|&p| images[p].iter().copied()).collect();
         let x = centred(&pixels, n, input.h, input.w, 3, &device)?;

@@ -209,7 +209,7 @@ pub fn train_pose(
     cfg: &PoseTrainConfig,
 ) -> Result<(FloatNet, TrainReport)> {
     let device = Device::Cpu;
-    let (net, varmap, losses) = start(arch, opts, &device)?;
+    let (net, varmap, history) = start(arch, opts, &device)?;
     let input = arch.shape(arch.input());
     let size = input.h;
     let objects = input.c - 3;
@@ -222,10 +222,10 @@ pub fn train_pose(
     }
     let points: Vec<Vec<[f32; 3]>> = set.objects.iter().map(|o| match_points(&o.points, o.diameter_m)).collect();
     let camera = set.camera;
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(opts.seed ^ ((losses.len() as u64) << 32) ^ 0x1f9d);
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(opts.seed ^ ((history.losses.len() as u64) << 32) ^ 0x1f9d);
     let w = cfg.weights;
     let net_ref = &net;
-    let report = run_epochs("implicit-pose", instances.len(), opts, &net, &varmap, losses, |batch| {
+    let report = run_epochs("implicit-pose", instances.len(), opts, &net, &varmap, history, |batch| {
         let n = batch.len();
         let mut prepared = Vec::with_capacity(n);
         let mut rois: Vec<Roi> = Vec::with_capacity(n);

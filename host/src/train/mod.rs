@@ -19,6 +19,7 @@
 //! finished epoch (Adam's moments restart).
 
 pub mod data;
+pub mod init;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -67,6 +68,9 @@ pub struct TrainOptions {
     /// Also keep each epoch's checkpoint beside `checkpoint`, as
     /// `<stem>.eNN.safetensors` (and its sidecar), for [`average`].
     pub keep_epochs: bool,
+    /// A fresh run (nothing to resume) starts from this checkpoint for the
+    /// layers its description shares with the one trained ([`init`]).
+    pub init: Option<init::WarmStart>,
 }
 
 /// Where [`TrainOptions::keep_epochs`] keeps epoch `epoch`'s checkpoint.
@@ -159,25 +163,33 @@ pub fn ssim(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
     (num / den)?.mean_all()
 }
 
-struct Sidecar {
-    losses: Vec<f64>,
+/// The epochs a run has behind it: their mean losses, and the warm start
+/// the first of them began from (JSON null if none), which every later
+/// sidecar keeps.
+pub(crate) struct History {
+    pub(crate) losses: Vec<f64>,
+    init: serde_json::Value,
 }
 
 fn sidecar_path(checkpoint: &Path) -> PathBuf {
     checkpoint.with_extension("json")
 }
 
-fn read_sidecar(checkpoint: &Path) -> Option<Sidecar> {
-    let text = std::fs::read_to_string(sidecar_path(checkpoint)).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    Some(Sidecar { losses: v["losses"].as_array()?.iter().filter_map(serde_json::Value::as_f64).collect() })
+fn read_sidecar(checkpoint: &Path) -> History {
+    let v: serde_json::Value = std::fs::read_to_string(sidecar_path(checkpoint))
+        .ok()
+        .and_then(|text| serde_json::from_str(&text).ok())
+        .unwrap_or_default();
+    let losses = v["losses"].as_array().map(|l| l.iter().filter_map(serde_json::Value::as_f64).collect());
+    History { losses: losses.unwrap_or_default(), init: v["init"].clone() }
 }
 
-fn write_sidecar(opts: &TrainOptions, stage: &str, losses: &[f64], extra: serde_json::Value) -> Result<()> {
+fn write_sidecar(opts: &TrainOptions, stage: &str, history: &History, extra: serde_json::Value) -> Result<()> {
     let v = json!({
         "stage": stage,
-        "epochs": losses.len(),
-        "losses": losses,
+        "epochs": history.losses.len(),
+        "losses": history.losses,
+        "init": history.init,
         "batch": opts.batch,
         "lr": opts.lr,
         "decay": opts.decay,
@@ -190,16 +202,25 @@ fn write_sidecar(opts: &TrainOptions, stage: &str, losses: &[f64], extra: serde_
     std::fs::write(sidecar_path(&opts.checkpoint), format!("{v:#}\n")).map_err(|e| e.to_string())
 }
 
-/// The network to train: resumed from the checkpoint, or freshly seeded.
-pub(crate) fn start(arch: &Arch, opts: &TrainOptions, device: &Device) -> Result<(FloatNet, VarMap, Vec<f64>)> {
+/// The network to train: resumed from the checkpoint, or freshly seeded
+/// (and then warm-started from [`TrainOptions::init`], if given).
+pub(crate) fn start(arch: &Arch, opts: &TrainOptions, device: &Device) -> Result<(FloatNet, VarMap, History)> {
     if opts.resume && opts.checkpoint.is_file() {
         let (net, varmap) = c(FloatNet::load(arch, &opts.checkpoint, device))?;
-        let losses = read_sidecar(&opts.checkpoint).map(|s| s.losses).unwrap_or_default();
-        return Ok((net, varmap, losses));
+        return Ok((net, varmap, read_sidecar(&opts.checkpoint)));
     }
     let varmap = VarMap::new();
     let net = c(FloatNet::new(arch, &varmap, opts.seed, device))?;
-    Ok((net, varmap, Vec::new()))
+    let mut history = History { losses: Vec::new(), init: serde_json::Value::Null };
+    if let Some(warm) = &opts.init {
+        let transfer = init::warm_start(&varmap, arch, warm, device)?;
+        if opts.progress {
+            eprintln!("{}", init::summary(&transfer, &warm.checkpoint));
+        }
+        let model = crate::inspect::name_of(&warm.arch).unwrap_or("unknown");
+        history.init = init::record(warm, &transfer, model);
+    }
+    Ok((net, varmap, history))
 }
 
 fn shuffled(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
@@ -232,13 +253,13 @@ pub(crate) fn run_epochs(
     opts: &TrainOptions,
     net: &FloatNet,
     varmap: &VarMap,
-    mut losses: Vec<f64>,
+    mut history: History,
     mut step: impl FnMut(&[usize]) -> Result<Tensor>,
 ) -> Result<TrainReport> {
     let started = Instant::now();
     let params = ParamsAdamW { lr: opts.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 };
     let mut optimizer = c(AdamW::new(varmap.all_vars(), params))?;
-    for epoch in losses.len()..opts.epochs {
+    for epoch in history.losses.len()..opts.epochs {
         let lr = opts.lr * opts.decay.powi((epoch / opts.decay_every.max(1)) as i32);
         optimizer.set_learning_rate(lr);
         let order = shuffled(n, opts.seed, epoch);
@@ -261,9 +282,9 @@ pub(crate) fn run_epochs(
         }
         pb.finish_and_clear();
         let mean = total / batches.len().max(1) as f64;
-        losses.push(mean);
+        history.losses.push(mean);
         c(net.save(varmap, &opts.checkpoint))?;
-        write_sidecar(opts, stage, &losses, json!({ "lr": lr }))?;
+        write_sidecar(opts, stage, &history, json!({ "lr": lr }))?;
         if opts.keep_epochs {
             let kept = epoch_checkpoint(&opts.checkpoint, epoch + 1);
             std::fs::copy(&opts.checkpoint, &kept).map_err(|e| format!("cannot write {}: {e}", kept.display()))?;
@@ -278,17 +299,18 @@ pub(crate) fn run_epochs(
             );
         }
     }
+    let losses = history.losses;
     Ok(TrainReport { epochs: losses.len(), losses, seconds: started.elapsed().as_secs_f64() })
 }
 
 /// Stage 1: the fusion network.
 pub fn train_fusion(arch: &Arch, data: &Dataset, opts: &TrainOptions) -> Result<(FloatNet, TrainReport)> {
     let device = Device::Cpu;
-    let (net, varmap, losses) = start(arch, opts, &device)?;
+    let (net, varmap, history) = start(arch, opts, &device)?;
     let (h, w) = (data.height, data.width);
     let values: Vec<Vec<u8>> = data.samples.iter().map(data::Sample::value).collect();
     let net_ref = &net;
-    let report = run_epochs("fusion", data.samples.len(), opts, &net, &varmap, losses, |batch| {
+    let report = run_epochs("fusion", data.samples.len(), opts, &net, &varmap, history, |batch| {
         let n = batch.len();
         let mut pair = Vec::with_capacity(n * h * w * 2);
         let (mut v, mut ir) = (Vec::with_capacity(n * h * w), Vec::with_capacity(n * h * w));
@@ -375,14 +397,14 @@ pub fn train_pose(
     opts: &TrainOptions,
 ) -> Result<(FloatNet, TrainReport)> {
     let device = Device::Cpu;
-    let (net, varmap, losses) = start(arch, opts, &device)?;
+    let (net, varmap, history) = start(arch, opts, &device)?;
     let (h, w) = (data.height, data.width);
     let grid = orientation_grid(arch)?;
     let bins = grid.num_points();
     let labels: Vec<([f32; 3], Vec<f32>)> =
         data.samples.iter().map(|s| targets(s, &grid, Smoothing::VIPE)).collect::<Result<_>>()?;
     let net_ref = &net;
-    let report = run_epochs("pose", data.samples.len(), opts, &net, &varmap, losses, |batch| {
+    let report = run_epochs("pose", data.samples.len(), opts, &net, &varmap, history, |batch| {
         let n = batch.len();
         let pixels: Vec<u8> = batch.iter().flat_map(|&i| inputs[i].iter().copied()).collect();
         let x = centred(&pixels, n, h, w, 3, &device)?;
