@@ -5,44 +5,63 @@
 # (Table 7) and the four perturbations, visible-only against fused
 # (Table 9), each in float and int8.
 #
-# Every variant is trained from scratch on the same budget, so that the rows
-# of a table compare like with like; the budget is set below and recorded
-# in the report. It is far smaller than the shipped weights' (see
-# weights/blobs/vipe-pose.json), so compare rows with each other, not with
-# the shipped figures.
+# Protocol. Trained from scratch, a variant needs the shipped network's
+# budget (30 epochs on 17,900 pairs, about 9 h here) to learn enough for
+# its row to mean anything: at 3 epochs on 2,900 pairs every row was about
+# 24 deg. So by default every pose network starts from the shipped pose
+# weights (`train --init`), taking over each layer its description shares
+# with them (all of them for the input and no-ECA variants; all but the
+# orientation head for M = 5, 7, 11; all but the three single-branch
+# ConvBlocks for no-MSF), and is fine-tuned for the same EPOCHS on the
+# shipped training pairs at the shipped last learning rate. The fused row
+# is the shipped network fine-tuned the same way. Rows therefore say how
+# well each variant does given VIPE's trained weights, which favours the
+# variants closest to VIPE; INIT=none trains from scratch instead.
+# The no-ECA fusion network is trained from scratch on the shipped fusion
+# budget (3 epochs, 384 pairs), which is small.
 #
-#   WORK          scratch folder (default /tmp/orbpose-results); the
-#                 rendered sets are shared with scripts/train-vipe.sh's
-#                 folder when TRAIN_WORK points at it
-#   TRAIN_WORK    folder of scripts/train-vipe.sh (default /tmp/orbpose-train)
-#   EPOCHS        pose epochs a variant trains (default 2)
-#   PAIRS         training pairs a variant trains on (default 1024)
+#   WORK          scratch folder (default target/results: it survives where
+#                 /tmp may not, and every step is resumed from it)
+#   TRAIN_WORK    folder of scripts/train-vipe.sh (default /tmp/orbpose-train),
+#                 whose train15k and dark-train sets are reused (rendered if
+#                 missing)
+#   INIT          pose checkpoint every variant starts from (default
+#                 weights/checkpoints/vipe-pose.safetensors); none: seeded
+#   EPOCHS        pose epochs a variant trains (default 1)
+#   PAIRS         training pairs a variant trains on (default: all 17,900)
+#   LR            pose learning rate (default 8e-5: the shipped run's last)
+#   POSITION_WEIGHT  weight of the position terms of the pose loss
+#                 (default 100, as shipped; the paper's loss is 1)
+#   CALIBRATION_IMAGES  pairs that calibrate and bias-correct each pose
+#                 network's quantisation (default 256, as shipped)
 #   FUSION_EPOCHS fusion epochs of the no-ECA fusion net (default 3, as shipped)
 #   FUSION_PAIRS  its training pairs (default 384, as shipped)
 #   EVAL_PAIRS    pairs of each evaluation set (default: all of it, 730;
 #                 600 for the dark scene)
-#   RENDER_COUNT  pairs to render per set (default: the split's full size)
-#   LR            pose learning rate (default 5e-4, as shipped)
+#   RENDER_COUNT  pairs to render per evaluation set (default: the split's
+#                 full size)
 #   VARIANTS      the variants to run, e.g. "full visible infrared"
 #                 (default: all eight; the others' cells stay empty)
 #   ORBPOSE       an orbpose binary to run (default: build the release one)
-#   POSITION_WEIGHT  weight of the position terms of the pose loss
-#                 (default 100, as shipped; the paper's loss is 1)
 #
-# Resumable: trained checkpoints, blobs and reports already in WORK are kept.
+# Resumable: trained checkpoints, blobs and reports already in WORK are kept
+# (delete WORK/nets and WORK/reports after changing the settings).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-work=${WORK:-/tmp/orbpose-results}
+work=${WORK:-target/results}
 train_work=${TRAIN_WORK:-/tmp/orbpose-train}
-epochs=${EPOCHS:-2}
-pairs=${PAIRS:-1024}
+init=${INIT:-weights/checkpoints/vipe-pose.safetensors}
+epochs=${EPOCHS:-1}
+limit_args=()
+[ -n "${PAIRS:-}" ] && limit_args=(--limit "$PAIRS")
+calibration_images=${CALIBRATION_IMAGES:-256}
 fusion_epochs=${FUSION_EPOCHS:-3}
 fusion_pairs=${FUSION_PAIRS:-384}
 eval_pairs=${EVAL_PAIRS:-730}
 count_args=()
 [ -n "${RENDER_COUNT:-}" ] && count_args=(--count "$RENDER_COUNT")
-lr=${LR:-5e-4}
+lr=${LR:-8e-5}
 position_weight=${POSITION_WEIGHT:-100}
 if [ -n "${ORBPOSE:-}" ]; then
     orbpose=("$ORBPOSE")
@@ -53,10 +72,14 @@ fi
 reports="$work/reports"
 mkdir -p "$work/sets" "$work/nets" "$reports"
 
-# Data: the training split of train-vipe.sh, the test split (seed 2) in
-# each condition.
-[ -f "$train_work/train/manifest.json" ] ||
-    "${orbpose[@]}" render --out "$train_work/train" --split train --seed 1 --downscale 4
+# Data: the shipped network's training pairs (the renders of
+# train-vipe.sh: the training split, seed 1, and dark scenes, seed 5), the
+# test split (seed 2) in each condition.
+[ -f "$train_work/train15k/manifest.json" ] || "${orbpose[@]}" render --out "$train_work/train15k" --split train \
+    --seed 1 --count 14900 --downscale 4
+[ -f "$train_work/dark-train/manifest.json" ] || "${orbpose[@]}" render --out "$train_work/dark-train" --split train \
+    --condition dark-scene --seed 5 --count 3000 --downscale 4 --quiet
+training=(--data "$train_work/train15k" --data "$train_work/dark-train")
 for condition in normal dark-scene overexposure dark gaussian poisson; do
     set_name=$condition
     [ "$condition" = normal ] && set_name=test
@@ -68,27 +91,33 @@ done
 # overwrite the checkpoints' training sidecars (NAME.json), which --resume
 # reads.
 # Fusion networks: the shipped one (trained FUSION_EPOCHS=3 on 384 pairs),
-# and one without ECA trained on the same budget.
+# and one without ECA trained on the same budget. The training split's
+# first pairs are train15k's (the same seed).
 [ -f "$work/nets/fusion.safetensors" ] || cp weights/checkpoints/vipe-fusion.safetensors "$work/nets/fusion.safetensors"
 quantize_fusion() { # name model
     [ -f "$work/nets/$1.int8.blob" ] || "${orbpose[@]}" quantize --model "$2" \
-        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train" --out "$work/nets/$1.int8.blob"
+        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train15k" --out "$work/nets/$1.int8.blob"
 }
-"${orbpose[@]}" train --stage fusion --model vipe-fusion-no-eca --data "$train_work/train" --limit "$fusion_pairs" \
+"${orbpose[@]}" train --stage fusion --model vipe-fusion-no-eca --data "$train_work/train15k" --limit "$fusion_pairs" \
     --epochs "$fusion_epochs" --out "$work/nets/fusion-no-eca.safetensors" --resume
 quantize_fusion fusion vipe-fusion
 quantize_fusion fusion-no-eca vipe-fusion-no-eca
 
 fusion_model() { if [ "$1" = fusion-no-eca ]; then echo vipe-fusion-no-eca; else echo vipe-fusion; fi; }
 
-# Pose networks: VARIANT MODEL INPUT FUSION-NET
+init_args=()
+[ "$init" != none ] && init_args=(--init "$init" --init-model vipe-pose)
+# Pose networks: VARIANT MODEL INPUT FUSION-NET; quantised as the shipped
+# network is.
 pose_net() {
     local fusion_args=()
     [ "$3" = fused ] && fusion_args=(--fusion "$work/nets/$4.safetensors" --fusion-model "$(fusion_model "$4")")
-    "${orbpose[@]}" train --stage pose --model "$2" --input "$3" "${fusion_args[@]}" --data "$train_work/train" \
-        --limit "$pairs" --epochs "$epochs" --lr "$lr" --position-weight "$position_weight" --out "$work/nets/$1.safetensors" --resume
+    "${orbpose[@]}" train --stage pose --model "$2" --input "$3" "${fusion_args[@]}" "${training[@]}" \
+        "${limit_args[@]}" --epochs "$epochs" --lr "$lr" --position-weight "$position_weight" "${init_args[@]}" \
+        --out "$work/nets/$1.safetensors" --resume
     [ -f "$work/nets/$1.int8.blob" ] || "${orbpose[@]}" quantize --model "$2" --input "$3" "${fusion_args[@]}" \
-        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train" --out "$work/nets/$1.int8.blob"
+        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train15k" \
+        --images "$calibration_images" --bias-correction --out "$work/nets/$1.int8.blob"
 }
 # Evaluations: VARIANT MODEL INPUT FUSION-NET SET...
 evaluate() {
@@ -127,9 +156,16 @@ m7       vipe-pose-m7     fused    fusion        test
 m11      vipe-pose-m11    fused    fusion        test
 EOF
 
+if [ "$init" = none ]; then
+    protocol="every pose network trained from seeded weights"
+else
+    protocol="every pose network fine-tuned from $init (train --init: the layers it shares with vipe-pose)"
+fi
 cat >"$reports/settings.json" <<EOF
-{"pose_epochs": $epochs, "pose_training_pairs": $pairs, "pose_lr": "$lr", "position_weight": $position_weight, "fusion_epochs": $fusion_epochs,
- "fusion_training_pairs": $fusion_pairs, "eval_pairs_per_set": $eval_pairs, "train_split_seed": 1,
+{"protocol": "$protocol",
+ "pose_epochs": $epochs, "pose_training_pairs": "${PAIRS:-all}", "pose_training_sets": "train15k (seed 1) + dark-train (seed 5)",
+ "pose_lr": "$lr", "position_weight": $position_weight, "calibration_images": $calibration_images,
+ "fusion_epochs": $fusion_epochs, "fusion_training_pairs": $fusion_pairs, "eval_pairs_per_set": $eval_pairs,
  "test_split_seed": 2, "variants": "$variants", "commit": "$(git rev-parse --short HEAD)"}
 EOF
 mkdir -p docs
