@@ -621,8 +621,6 @@ pub fn jittered_roi(inst: &Instance, rng: &mut rand_pcg::Pcg64, shift: f32, scal
 mod tests {
     use super::*;
     use std::error::Error;
-    use std::path::PathBuf;
-    use std::sync::OnceLock;
 
     use rand_core::SeedableRng;
 
@@ -635,26 +633,16 @@ mod tests {
     const PAIRS: u64 = 4;
     const REGIONS: u32 = 8;
 
-    /// A small multi-object folder (320×256 rendered, stored at 160×128),
-    /// rendered once per test process.
-    fn folder() -> Result<&'static Path, Box<dyn Error>> {
-        static DIR: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-        let dir = DIR.get_or_init(|| {
-            let dir = std::env::temp_dir().join(format!("orbpose-implicit-data-{}", std::process::id()));
-            let _ = std::fs::remove_dir_all(&dir);
-            let settings =
-                RenderSettings { width: 320, height: 256, supersample: 1, shadow_map_size: 256, ..Default::default() };
-            let renderer = Renderer::with_objects(catalogue(REGIONS).map_err(|e| e.to_string())?, settings)
-                .map_err(|e| e.to_string())?;
-            let spec = DatasetSpec { seed: 11, split: Split::Train, condition: Condition::Normal, count: PAIRS };
-            write_dataset(&renderer, &spec, &dir, &OutputOptions { downscale: 2, ..OutputOptions::default() })
-                .map_err(|e| e.to_string())?;
-            Ok(dir)
-        });
-        match dir {
-            Ok(d) => Ok(d.as_path()),
-            Err(e) => Err(e.clone().into()),
-        }
+    /// A small multi-object folder (320×256 rendered, stored at 160×128)
+    /// in a temporary folder of its own, removed when it drops.
+    fn folder() -> Result<tempfile::TempDir, Box<dyn Error>> {
+        let dir = tempfile::Builder::new().prefix("orbpose-implicit-data-").tempdir()?;
+        let settings =
+            RenderSettings { width: 320, height: 256, supersample: 1, shadow_map_size: 256, ..Default::default() };
+        let renderer = Renderer::with_objects(catalogue(REGIONS)?, settings)?;
+        let spec = DatasetSpec { seed: 11, split: Split::Train, condition: Condition::Normal, count: PAIRS };
+        write_dataset(&renderer, &spec, dir.path(), &OutputOptions { downscale: 2, ..OutputOptions::default() })?;
+        Ok(dir)
     }
 
     fn objects_rows(dir: &Path) -> Result<Vec<Vec<String>>, Box<dyn Error>> {
@@ -675,7 +663,8 @@ mod tests {
 
     #[test]
     fn loads_the_rendered_folder_with_its_counts_camera_and_models() -> TestResult {
-        let dir = folder()?;
+        let tmp = folder()?;
+        let dir = tmp.path();
         let set = GtSet::load(dir, None)?;
         let rows = objects_rows(dir)?;
         assert_eq!((set.pairs.len(), set.images.samples.len()), (PAIRS as usize, PAIRS as usize));
@@ -719,7 +708,8 @@ mod tests {
 
     #[test]
     fn xyz_decodes_by_the_manifest_formula() -> TestResult {
-        let dir = folder()?;
+        let tmp = folder()?;
+        let dir = tmp.path();
         let set = GtSet::load(dir, None)?;
         let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("manifest.json"))?)?;
         let scale = manifest["ground_truth"]["xyz"]["scale_m"].as_f64().ok_or("scale_m")?;
@@ -745,7 +735,8 @@ mod tests {
 
     #[test]
     fn a_one_pixel_per_cell_roi_holds_exactly_the_instance_pixels() -> TestResult {
-        let set = GtSet::load(folder()?, None)?;
+        let tmp = folder()?;
+        let set = GtSet::load(tmp.path(), None)?;
         let (w, h) = (set.camera.width, set.camera.height);
         let mut checked = 0;
         for (k, inst) in set.instances.iter().enumerate() {
@@ -790,7 +781,8 @@ mod tests {
 
     #[test]
     fn targets_are_in_range_for_zoomed_and_jittered_rois() -> TestResult {
-        let set = GtSet::load(folder()?, None)?;
+        let tmp = folder()?;
+        let set = GtSet::load(tmp.path(), None)?;
         let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
         let mut foreground = 0;
         for (k, inst) in set.instances.iter().enumerate() {
@@ -820,7 +812,8 @@ mod tests {
 
     #[test]
     fn a_roi_outside_the_image_is_all_background() -> TestResult {
-        let set = GtSet::load(folder()?, None)?;
+        let tmp = folder()?;
+        let set = GtSet::load(tmp.path(), None)?;
         let rgb = &set.images.samples[0].visible;
         for roi in [Roi::new(-100.0, 50.0, 40.0)?, Roi::new(80.0, 300.0, 60.0)?, Roi::new(400.0, -90.0, 10.0)?] {
             let sample = roi_sample(&set, 0, roi, rgb, 16)?;
@@ -834,7 +827,8 @@ mod tests {
 
     #[test]
     fn roi_sample_refuses_bad_arguments() -> TestResult {
-        let set = GtSet::load(folder()?, Some(1))?;
+        let tmp = folder()?;
+        let set = GtSet::load(tmp.path(), Some(1))?;
         let rgb = &set.images.samples[0].visible;
         let roi = Roi::new(80.0, 64.0, 32.0)?;
         assert!(roi_sample(&set, 0, roi, rgb, 16).is_ok());
@@ -889,12 +883,14 @@ mod tests {
 
     #[test]
     fn bad_folders_are_errors_naming_the_file() -> TestResult {
-        let dir = folder()?;
+        let tmp = folder()?;
+        let dir = tmp.path();
         let missing = dir.join("no-such-folder");
         let err = GtSet::load(&missing, None).err().ok_or("accepted")?;
         assert!(err.contains("manifest.json") && err.contains("no-such-folder"), "{err}");
 
-        let bad = std::env::temp_dir().join(format!("orbpose-implicit-data-bad-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("orbpose-implicit-data-bad-").tempdir()?;
+        let bad = scratch.path().join("set");
         type Mutation = fn(&Path) -> std::io::Result<()>;
         let cases: [(&str, Mutation, &str); 9] = [
             ("objects.csv missing", |d| std::fs::remove_file(d.join("objects.csv")), "objects.csv"),
@@ -917,7 +913,6 @@ mod tests {
             let err = GtSet::load(&bad, None).err().ok_or(format!("{what}: accepted"))?;
             assert!(err.contains(needle) && !err.contains('\n'), "{what}: {err}");
         }
-        let _ = std::fs::remove_dir_all(&bad);
         Ok(())
     }
 
