@@ -18,15 +18,15 @@
 #                        dark-scene pairs (default 2: the shipped weights)
 #   SETTLE_RUNS          then epochs on the same pairs at a lower rate, as
 #                        runs of so many epochs each, every run resumed from
-#                        the last with Adam starting afresh (default "1 2 3":
-#                        the shipped weights, epochs 25, 26-27 and 28-30,
-#                        run as they were)
+#                        the last with Adam starting afresh (default
+#                        "1 2 3 3": the shipped weights, epochs 25, 26-27,
+#                        28-30 and 31-33, run as they were)
 #   SETTLE_LR            their base learning rate (default 1.95e-4: the
 #                        schedule's decay, x0.8 every 7 epochs, makes it
 #                        1.0e-4 at epoch 25)
 #   AVERAGE_EPOCHS       the shipped pose checkpoint is the mean of the
 #                        weights of the last so many epochs (`orbpose
-#                        average`; default 4: epochs 27-30; 1: the last as is)
+#                        average`; default 4: epochs 30-33; 1: the last as is)
 #   CALIBRATION_IMAGES   training pairs that calibrate and bias-correct the
 #                        pose network's quantisation (default 256)
 #
@@ -45,7 +45,7 @@ pose_lr=${POSE_LR:-5e-4}
 fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
 dark_epochs=${DARK_EPOCHS:-2}
-settle_runs=${SETTLE_RUNS:-1 2 3}
+settle_runs=${SETTLE_RUNS:-1 2 3 3}
 average_epochs=${AVERAGE_EPOCHS:-4}
 settle_lr=${SETTLE_LR:-1.95e-4}
 calibration_images=${CALIBRATION_IMAGES:-256}
@@ -81,7 +81,7 @@ mkdir -p "$work" weights/blobs
 # Then at about 1e-4, the paper's rate: at 5e-4 the next epoch made the
 # held-out errors worse (float E_pos 153 mm against 96), at 1e-4 better
 # (epochs 25-30: 70.6, 69.5, 68.4, 72.5, 66.1, 66.2 mm; E_ori 4.38, 4.02,
-# 3.55, 3.58, 3.46, 3.31°).
+# 3.55, 3.58, 3.46, 3.31°; 31-33: see the README).
 reached=$((pose_epochs + fine_epochs + dark_epochs))
 settle_total=0
 for run in $settle_runs; do settle_total=$((settle_total + run)); done
@@ -97,7 +97,8 @@ for run in $settle_runs; do
 done
 # Then the mean of the last epochs' weights (stochastic weight averaging
 # over epochs at the low rate): epochs 27-30 averaged gave float E_pos
-# 59.8 mm against 66.2 mm for epoch 30 alone, E_ori 3.34 against 3.31°.
+# 59.8 mm against 66.2 mm for epoch 30 alone, E_ori 3.34 against 3.31°;
+# epochs 30-33 (shipped) 58.2 mm, 3.15°.
 shipped_pose="$work/pose.safetensors"
 if [ "$average_epochs" -gt 1 ]; then
     averaged=()
