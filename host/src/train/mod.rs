@@ -175,13 +175,19 @@ fn sidecar_path(checkpoint: &Path) -> PathBuf {
     checkpoint.with_extension("json")
 }
 
-fn read_sidecar(checkpoint: &Path) -> History {
-    let v: serde_json::Value = std::fs::read_to_string(sidecar_path(checkpoint))
-        .ok()
-        .and_then(|text| serde_json::from_str(&text).ok())
-        .unwrap_or_default();
-    let losses = v["losses"].as_array().map(|l| l.iter().filter_map(serde_json::Value::as_f64).collect());
-    History { losses: losses.unwrap_or_default(), init: v["init"].clone() }
+/// The history of the checkpoint being resumed, from its sidecar: a
+/// missing or unreadable one is an error, as resuming without it would
+/// restart the epoch count and the learning-rate schedule.
+fn read_sidecar(checkpoint: &Path) -> Result<History> {
+    let path = sidecar_path(checkpoint);
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot resume: {}: {e}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("cannot resume: {}: {e}", path.display()))?;
+    let losses = v["losses"]
+        .as_array()
+        .and_then(|l| l.iter().map(serde_json::Value::as_f64).collect::<Option<Vec<f64>>>())
+        .ok_or_else(|| format!("cannot resume: {} has no list of losses", path.display()))?;
+    Ok(History { losses, init: v["init"].clone() })
 }
 
 fn write_sidecar(opts: &TrainOptions, stage: &str, history: &History, extra: serde_json::Value) -> Result<()> {
@@ -207,7 +213,7 @@ fn write_sidecar(opts: &TrainOptions, stage: &str, history: &History, extra: ser
 pub(crate) fn start(arch: &Arch, opts: &TrainOptions, device: &Device) -> Result<(FloatNet, VarMap, History)> {
     if opts.resume && opts.checkpoint.is_file() {
         let (net, varmap) = c(FloatNet::load(arch, &opts.checkpoint, device))?;
-        return Ok((net, varmap, read_sidecar(&opts.checkpoint)));
+        return Ok((net, varmap, read_sidecar(&opts.checkpoint)?));
     }
     let varmap = VarMap::new();
     let net = c(FloatNet::new(arch, &varmap, opts.seed, device))?;
@@ -434,6 +440,37 @@ mod tests {
         let p = epoch_checkpoint(Path::new("/w/pose.safetensors"), 7);
         assert_eq!(p, Path::new("/w/pose.e07.safetensors"));
         assert_eq!(sidecar_path(&p), Path::new("/w/pose.e07.json"));
+    }
+
+    #[test]
+    fn the_sidecar_keeps_the_losses_and_the_warm_start_and_a_broken_one_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let checkpoint = dir.path().join("pose.safetensors");
+        let opts = TrainOptions {
+            epochs: 2,
+            batch: 8,
+            lr: 1e-4,
+            decay: 0.8,
+            decay_every: 7,
+            seed: 1,
+            resume: true,
+            checkpoint: checkpoint.clone(),
+            progress: false,
+            position_weight: 100.0,
+            keep_epochs: false,
+            init: None,
+        };
+        let init = json!({ "checkpoint": "shipped.safetensors", "model": "vipe-pose", "fresh_layers": [32] });
+        write_sidecar(&opts, "pose", &History { losses: vec![3.5, 2.25], init: init.clone() }, json!({})).unwrap();
+        let read = read_sidecar(&checkpoint).unwrap();
+        assert_eq!((read.losses, read.init), (vec![3.5, 2.25], init));
+        // An unreadable or incomplete sidecar, or none: an error naming it.
+        for text in ["{ not json", r#"{"losses": [1.0, "x"]}"#, "{}"] {
+            std::fs::write(sidecar_path(&checkpoint), text).unwrap();
+            assert!(read_sidecar(&checkpoint).err().unwrap().contains("pose.json"), "{text}");
+        }
+        std::fs::remove_file(sidecar_path(&checkpoint)).unwrap();
+        assert!(read_sidecar(&checkpoint).err().unwrap().starts_with("cannot resume"));
     }
 
     #[test]
