@@ -145,6 +145,20 @@ mod tests {
     }
 
     #[test]
+    fn the_weighted_layers_are_those_the_float_network_gives_variables() {
+        // `has_weights` restates FloatNet::new's choice; drift would leave a
+        // new operator's weights out of every warm start.
+        let d = Device::Cpu;
+        for arch in &orbpose_core::model::KNOWN {
+            let net = FloatNet::new(arch, &VarMap::new(), 1, &d).unwrap();
+            for (i, l) in arch.layers().iter().enumerate() {
+                let float = !matches!(net.layer(i), Some(crate::float::FloatLayer::None));
+                assert_eq!(has_weights(&l.op), float, "{} layer {i} ({:?})", arch.name(), l.op);
+            }
+        }
+    }
+
+    #[test]
     fn a_description_shares_every_layer_with_itself() {
         let all: Vec<(usize, usize)> = weighted(&POSE).into_iter().map(|i| (i, i)).collect();
         assert_eq!(shared_layers(&POSE, &POSE), all);
