@@ -40,6 +40,9 @@ enum Command {
     /// Average checkpoints of one network (the last epochs of a run, kept
     /// by `train --keep-epochs`) into one.
     Average(orbpose_host::commands::train::AverageArgs),
+    /// Refit a trained pose network's XY and Z heads by least squares on
+    /// training pairs (after `average`, before `quantize`).
+    RefitHeads(orbpose_host::commands::train::RefitHeadsArgs),
     /// The main job: the shipped int8 weights on the shipped sample pairs,
     /// estimated pose beside the truth.
     Demo(orbpose_host::commands::eval::DemoArgs),
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
         Command::Quantize(args) => report("quantize", orbpose_host::commands::quantize::run(&args)),
         Command::Train(args) => report("train", orbpose_host::commands::train::run(&args)),
         Command::Average(args) => report("average", orbpose_host::commands::train::average(&args)),
+        Command::RefitHeads(args) => report("refit-heads", orbpose_host::commands::train::refit_heads(&args)),
         Command::Inspect { blob, json } => run_inspect(&blob, json),
         Command::Run(args) => report("run", orbpose_host::commands::run::run(&args)),
         Command::Parity(args) => report("parity", orbpose_host::commands::parity::run(&args)),

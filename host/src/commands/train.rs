@@ -91,18 +91,102 @@ pub struct AverageArgs {
 /// names them and copies the last one's training record.
 pub fn average(a: &AverageArgs) -> Result<(), String> {
     train::average(&a.checkpoints, &a.out)?;
-    let last = a.checkpoints.last().map(|p| p.with_extension("json"));
-    let mut sidecar = last
-        .and_then(|p| std::fs::read_to_string(p).ok())
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .unwrap_or_else(|| serde_json::json!({}));
-    sidecar["averaged_from"] =
-        serde_json::json!(a.checkpoints.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
-    sidecar["average_command"] = serde_json::json!(std::env::args().collect::<Vec<_>>().join(" "));
-    let path = a.out.with_extension("json");
-    std::fs::write(&path, format!("{sidecar:#}\n")).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    write_sidecar(a.checkpoints.last().map(PathBuf::as_path), &a.out, |sidecar| {
+        sidecar["averaged_from"] =
+            serde_json::json!(a.checkpoints.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
+        sidecar["average_command"] = serde_json::json!(command_line());
+    })?;
     println!("averaged {} checkpoints into {}", a.checkpoints.len(), a.out.display());
     Ok(())
+}
+
+/// Options of `orbpose refit-heads`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RefitHeadsArgs {
+    /// The pose network's checkpoint (e.g. `orbpose average`'s).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Its description (default: vipe-pose).
+    #[arg(long)]
+    pub model: Option<String>,
+    /// The training folders, as given to `train`.
+    #[arg(long, required = true)]
+    pub data: Vec<PathBuf>,
+    /// The pose network's input, as in training.
+    #[command(flatten)]
+    pub pose_input: PoseInputArgs,
+    /// Pairs to fit on, drawn at random (seeded) from all folders.
+    #[arg(long, default_value_t = 4096)]
+    pub pairs: usize,
+    /// Seed of the draw.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The checkpoint to write (sidecar `.json` beside it).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `orbpose refit-heads`: a trained pose network's XY and Z heads
+/// refitted by least squares on `--pairs` training pairs ([`train::head`]).
+pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
+    let name = a.model.as_deref().unwrap_or("vipe-pose");
+    let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
+    let mut data = Dataset::load_all(&a.data, GRID_WIDTH, GRID_HEIGHT, None)?;
+    let order = train::shuffled(data.samples.len(), a.seed, 0);
+    let mut samples: Vec<_> = data.samples.into_iter().map(Some).collect();
+    data.samples = order.iter().take(a.pairs).filter_map(|&i| samples[i].take()).collect();
+    let inputs = a.pose_input.input.images(&data, a.pose_input.fusion_net()?.as_ref())?;
+    let (h, w) = (data.height, data.width);
+    let started = std::time::Instant::now();
+    let batches = inputs.chunks(32).zip(data.samples.chunks(32)).map(|(chunk, samples)| {
+        let x = train::centred(&chunk.concat(), chunk.len(), h, w, 3, &candle_core::Device::Cpu)?;
+        Ok((x, samples.iter().map(train::position_targets).collect()))
+    });
+    let r = train::head::refit(arch, &a.checkpoint, batches, &a.out)?;
+    write_sidecar(Some(&a.checkpoint), &a.out, |sidecar| {
+        sidecar["refit_heads"] = serde_json::json!({
+            "from": a.checkpoint.display().to_string(),
+            "data": a.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>(),
+            "pairs": r.pairs,
+            "seed": a.seed,
+            "ridge": train::head::RIDGE,
+            "mean_error_m": {"before": r.bias[0], "after": r.bias[1]},
+            "rms_m": {"before": r.rms[0], "after": r.rms[1]},
+            "command": command_line(),
+        });
+    })?;
+    let mm = |v: [f64; 3]| v.map(|m| format!("{:.1}", m * 1000.0)).join(" ");
+    println!(
+        "{name}: XY and Z heads refitted on {} training pairs ({:.0} s); mean error x y z {} -> {} mm, rms {} -> {} mm; wrote {}",
+        r.pairs,
+        started.elapsed().as_secs_f64(),
+        mm(r.bias[0]),
+        mm(r.bias[1]),
+        mm(r.rms[0]),
+        mm(r.rms[1]),
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn command_line() -> String {
+    std::env::args().collect::<Vec<_>>().join(" ")
+}
+
+/// Writes `out`'s sidecar: `from`'s (its training record), if it has one,
+/// with `edit` applied.
+fn write_sidecar(
+    from: Option<&std::path::Path>,
+    out: &std::path::Path,
+    edit: impl FnOnce(&mut serde_json::Value),
+) -> Result<(), String> {
+    let mut sidecar = from
+        .and_then(|p| std::fs::read_to_string(p.with_extension("json")).ok())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .unwrap_or_else(|| serde_json::json!({}));
+    edit(&mut sidecar);
+    let path = out.with_extension("json");
+    std::fs::write(&path, format!("{sidecar:#}\n")).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// `--loss-weights` as the pose network's weights (λ1, the detector's box

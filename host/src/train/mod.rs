@@ -19,6 +19,7 @@
 //! finished epoch (Adam's moments restart).
 
 pub mod data;
+pub mod head;
 pub mod init;
 
 use std::path::{Path, PathBuf};
@@ -229,7 +230,7 @@ pub(crate) fn start(arch: &Arch, opts: &TrainOptions, device: &Device) -> Result
     Ok((net, varmap, history))
 }
 
-fn shuffled(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+pub(crate) fn shuffled(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let mut order: Vec<usize> = (0..n).collect();
     for i in (1..n).rev() {
@@ -387,11 +388,16 @@ pub fn orientation_grid(arch: &Arch) -> Result<OrientationGrid> {
 
 /// Regression targets and soft labels of a pair.
 fn targets(s: &data::Sample, grid: &OrientationGrid, smoothing: Smoothing) -> Result<([f32; 3], Vec<f32>)> {
-    let sc = PoseScaling::DEFAULT;
-    let t = s.truth.translation;
     let mut label = vec![0f32; grid.num_points()];
     orientation::soft_label(s.truth.euler, grid, smoothing, &mut label).map_err(|e| e.to_string())?;
-    Ok(([t[0] / sc.xy_m, t[1] / sc.xy_m, (t[2] - sc.z_offset_m) / sc.z_m], label))
+    Ok((position_targets(s), label))
+}
+
+/// The XY and Z regression targets of a pair ([`PoseScaling::DEFAULT`]).
+pub fn position_targets(s: &data::Sample) -> [f32; 3] {
+    let sc = PoseScaling::DEFAULT;
+    let t = s.truth.translation;
+    [t[0] / sc.xy_m, t[1] / sc.xy_m, (t[2] - sc.z_offset_m) / sc.z_m]
 }
 
 /// Stage 2: the pose network on `inputs` (one RGB888 image per pair: fused,
