@@ -34,6 +34,9 @@
 #                 (default 100, as shipped; the paper's loss is 1)
 #   CALIBRATION_IMAGES  pairs that calibrate and bias-correct each pose
 #                 network's quantisation (default 256, as shipped)
+#   REFIT_PAIRS   training pairs each pose network's XY and Z heads are
+#                 refitted on after training (`orbpose refit-heads`, as the
+#                 shipped network was; default 4096; 0: none)
 #   FUSION_EPOCHS fusion epochs of the no-ECA fusion net (default 3, as shipped)
 #   FUSION_PAIRS  its training pairs (default 384, as shipped)
 #   EVAL_PAIRS    pairs of each evaluation set (default: all of it, 730;
@@ -63,6 +66,7 @@ count_args=()
 [ -n "${RENDER_COUNT:-}" ] && count_args=(--count "$RENDER_COUNT")
 lr=${LR:-8e-5}
 position_weight=${POSITION_WEIGHT:-100}
+refit_pairs=${REFIT_PAIRS:-4096}
 if [ -n "${ORBPOSE:-}" ]; then
     orbpose=("$ORBPOSE")
 else
@@ -107,16 +111,22 @@ fusion_model() { if [ "$1" = fusion-no-eca ]; then echo vipe-fusion-no-eca; else
 
 init_args=()
 [ "$init" != none ] && init_args=(--init "$init" --init-model vipe-pose)
-# Pose networks: VARIANT MODEL INPUT FUSION-NET; quantised as the shipped
-# network is.
+# The float pose network a variant ships: the trained one, its heads
+# refitted unless REFIT_PAIRS is 0.
+pose_checkpoint() { if [ "$refit_pairs" -gt 0 ]; then echo "$work/nets/$1.refit.safetensors"; else echo "$work/nets/$1.safetensors"; fi; }
+# Pose networks: VARIANT MODEL INPUT FUSION-NET; refitted and quantised as
+# the shipped network is.
 pose_net() {
-    local fusion_args=()
+    local fusion_args=() ck
+    ck=$(pose_checkpoint "$1")
     [ "$3" = fused ] && fusion_args=(--fusion "$work/nets/$4.safetensors" --fusion-model "$(fusion_model "$4")")
     "${orbpose[@]}" train --stage pose --model "$2" --input "$3" "${fusion_args[@]}" "${training[@]}" \
         "${limit_args[@]}" --epochs "$epochs" --lr "$lr" --position-weight "$position_weight" "${init_args[@]}" \
         --out "$work/nets/$1.safetensors" --resume
+    [ -f "$ck" ] || "${orbpose[@]}" refit-heads --model "$2" --input "$3" "${fusion_args[@]}" "${training[@]}" \
+        --pairs "$refit_pairs" --checkpoint "$work/nets/$1.safetensors" --out "$ck"
     [ -f "$work/nets/$1.int8.blob" ] || "${orbpose[@]}" quantize --model "$2" --input "$3" "${fusion_args[@]}" \
-        --checkpoint "$work/nets/$1.safetensors" --calibration "$train_work/train15k" \
+        --checkpoint "$ck" --calibration "$train_work/train15k" \
         --images "$calibration_images" --bias-correction --out "$work/nets/$1.int8.blob"
 }
 # Evaluations: VARIANT MODEL INPUT FUSION-NET SET...
@@ -127,7 +137,7 @@ evaluate() {
         for precision in float int8; do
             local out="$reports/$variant.$set_name.$precision.json"
             [ -f "$out" ] && continue
-            local nets=(--pose-blob "$work/nets/$variant.int8.blob" --pose-checkpoint "$work/nets/$variant.safetensors"
+            local nets=(--pose-blob "$work/nets/$variant.int8.blob" --pose-checkpoint "$(pose_checkpoint "$variant")"
                 --pose-model "$model")
             [ "$input" = fused ] && nets+=(--fusion-blob "$work/nets/$fusion.int8.blob"
                 --fusion-checkpoint "$work/nets/$fusion.safetensors" --fusion-model "$(fusion_model "$fusion")")
@@ -164,7 +174,8 @@ fi
 cat >"$reports/settings.json" <<EOF
 {"protocol": "$protocol",
  "pose_epochs": $epochs, "pose_training_pairs": "${PAIRS:-all}", "pose_training_sets": "train15k (seed 1) + dark-train (seed 5)",
- "pose_lr": "$lr", "position_weight": $position_weight, "calibration_images": $calibration_images,
+ "pose_lr": "$lr", "position_weight": $position_weight, "refit_pairs": $refit_pairs,
+ "calibration_images": $calibration_images,
  "fusion_epochs": $fusion_epochs, "fusion_training_pairs": $fusion_pairs, "eval_pairs_per_set": $eval_pairs,
  "test_split_seed": 2, "variants": "$variants", "commit": "$(git rev-parse --short HEAD)"}
 EOF

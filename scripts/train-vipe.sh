@@ -27,6 +27,9 @@
 #   AVERAGE_EPOCHS       the shipped pose checkpoint is the mean of the
 #                        weights of the last so many epochs (`orbpose
 #                        average`; default 4: epochs 30-33; 1: the last as is)
+#   REFIT_PAIRS          training pairs the position heads of that
+#                        checkpoint are refitted on by least squares
+#                        (`orbpose refit-heads`; default 4096; 0: none)
 #   CALIBRATION_IMAGES   training pairs that calibrate and bias-correct the
 #                        pose network's quantisation (default 256)
 #
@@ -48,6 +51,7 @@ dark_epochs=${DARK_EPOCHS:-2}
 settle_runs=${SETTLE_RUNS:-1 2 3 3}
 average_epochs=${AVERAGE_EPOCHS:-4}
 settle_lr=${SETTLE_LR:-1.95e-4}
+refit_pairs=${REFIT_PAIRS:-4096}
 calibration_images=${CALIBRATION_IMAGES:-256}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
 mkdir -p "$work" weights/blobs
@@ -105,6 +109,16 @@ if [ "$average_epochs" -gt 1 ]; then
     for ((e = reached - average_epochs + 1; e <= reached; e++)); do averaged+=("$work/pose.e$e.safetensors"); done
     "${orbpose[@]}" average --out "$work/pose-average.safetensors" "${averaged[@]}"
     shipped_pose="$work/pose-average.safetensors"
+fi
+# Then the XY and Z heads refitted by least squares on training pairs: the
+# position terms are under 1 % of the loss, so the heads never settle on
+# the trunk (the 30-33 mean under-estimated depth by 19 mm on its own
+# training pairs; refitted, its float E_pos went from 58.2 to 54.2 mm,
+# E_ori unchanged).
+if [ "$refit_pairs" -gt 0 ]; then
+    "${orbpose[@]}" refit-heads --checkpoint "$shipped_pose" --fusion "$work/fusion.safetensors" \
+        --data "$work/train15k" --data "$work/dark-train" --pairs "$refit_pairs" --out "$work/pose-refit.safetensors"
+    shipped_pose="$work/pose-refit.safetensors"
 fi
 
 # The float checkpoints ship beside the blobs (the float column of the
