@@ -40,8 +40,9 @@ enum Command {
     /// Average checkpoints of one network (the last epochs of a run, kept
     /// by `train --keep-epochs`) into one.
     Average(orbpose_host::commands::train::AverageArgs),
-    /// Refit a trained pose network's XY and Z heads by least squares on
-    /// training pairs (after `average`, before `quantize`).
+    /// Re-centre a trained pose network's XY and Z heads on training
+    /// pairs: each bias moved by the head's mean error (after `average`,
+    /// before `quantize`).
     RefitHeads(orbpose_host::commands::train::RefitHeadsArgs),
     /// The main job: the shipped int8 weights on the shipped sample pairs,
     /// estimated pose beside the truth.

@@ -127,7 +127,7 @@ pub struct RefitHeadsArgs {
 }
 
 /// Runs `orbpose refit-heads`: a trained pose network's XY and Z heads
-/// refitted by least squares on `--pairs` training pairs ([`train::head`]).
+/// re-centred on `--pairs` training pairs ([`train::head`]).
 pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
     let name = a.model.as_deref().unwrap_or("vipe-pose");
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
@@ -149,7 +149,6 @@ pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
             "data": a.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>(),
             "pairs": r.pairs,
             "seed": a.seed,
-            "ridge": train::head::RIDGE,
             "mean_error_m": {"before": r.bias[0], "after": r.bias[1]},
             "rms_m": {"before": r.rms[0], "after": r.rms[1]},
             "command": command_line(),
@@ -157,7 +156,7 @@ pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
     })?;
     let mm = |v: [f64; 3]| v.map(|m| format!("{:.1}", m * 1000.0)).join(" ");
     println!(
-        "{name}: XY and Z heads refitted on {} training pairs ({:.0} s); mean error x y z {} -> {} mm, rms {} -> {} mm; wrote {}",
+        "{name}: XY and Z heads re-centred on {} training pairs ({:.0} s); mean error x y z {} -> {} mm, rms {} -> {} mm; wrote {}",
         r.pairs,
         started.elapsed().as_secs_f64(),
         mm(r.bias[0]),
