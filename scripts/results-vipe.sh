@@ -35,8 +35,8 @@
 #   CALIBRATION_IMAGES  pairs that calibrate and bias-correct each pose
 #                 network's quantisation (default 256, as shipped)
 #   REFIT_PAIRS   training pairs each pose network's XY and Z heads are
-#                 refitted on after training (`orbpose refit-heads`, as the
-#                 shipped network was; default 4096; 0: none)
+#                 re-centred on after training (`orbpose refit-heads`, as
+#                 the shipped network was; default 4096; 0: none)
 #   FUSION_EPOCHS fusion epochs of the no-ECA fusion net (default 3, as shipped)
 #   FUSION_PAIRS  its training pairs (default 384, as shipped)
 #   EVAL_PAIRS    pairs of each evaluation set (default: all of it, 730;
@@ -112,10 +112,10 @@ fusion_model() { if [ "$1" = fusion-no-eca ]; then echo vipe-fusion-no-eca; else
 init_args=()
 [ "$init" != none ] && init_args=(--init "$init" --init-model vipe-pose)
 # The float pose network a variant ships: the trained one, its heads
-# refitted unless REFIT_PAIRS is 0.
+# re-centred unless REFIT_PAIRS is 0.
 pose_checkpoint() { if [ "$refit_pairs" -gt 0 ]; then echo "$work/nets/$1.refit.safetensors"; else echo "$work/nets/$1.safetensors"; fi; }
-# Pose networks: VARIANT MODEL INPUT FUSION-NET; refitted and quantised as
-# the shipped network is.
+# Pose networks: VARIANT MODEL INPUT FUSION-NET; re-centred and quantised
+# as the shipped network is.
 pose_net() {
     local fusion_args=() ck
     ck=$(pose_checkpoint "$1")

@@ -19,17 +19,17 @@
 #   SETTLE_RUNS          then epochs on the same pairs at a lower rate, as
 #                        runs of so many epochs each, every run resumed from
 #                        the last with Adam starting afresh (default
-#                        "1 2 3 3": the shipped weights, epochs 25, 26-27,
-#                        28-30 and 31-33, run as they were)
+#                        "1 2 3 3 1 1": the shipped weights, epochs 25,
+#                        26-27, 28-30, 31-33, 34 and 35, run as they were)
 #   SETTLE_LR            their base learning rate (default 1.95e-4: the
 #                        schedule's decay, x0.8 every 7 epochs, makes it
 #                        1.0e-4 at epoch 25)
 #   AVERAGE_EPOCHS       the shipped pose checkpoint is the mean of the
 #                        weights of the last so many epochs (`orbpose
-#                        average`; default 4: epochs 30-33; 1: the last as is)
+#                        average`; default 4: epochs 32-35; 1: the last as is)
 #   REFIT_PAIRS          training pairs the position heads of that
-#                        checkpoint are refitted on by least squares
-#                        (`orbpose refit-heads`; default 4096; 0: none)
+#                        checkpoint are re-centred on (`orbpose
+#                        refit-heads`; default 4096; 0: none)
 #   CALIBRATION_IMAGES   training pairs that calibrate and bias-correct the
 #                        pose network's quantisation (default 256)
 #
@@ -48,7 +48,7 @@ pose_lr=${POSE_LR:-5e-4}
 fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
 dark_epochs=${DARK_EPOCHS:-2}
-settle_runs=${SETTLE_RUNS:-1 2 3 3}
+settle_runs=${SETTLE_RUNS:-1 2 3 3 1 1}
 average_epochs=${AVERAGE_EPOCHS:-4}
 settle_lr=${SETTLE_LR:-1.95e-4}
 refit_pairs=${REFIT_PAIRS:-4096}
@@ -102,7 +102,7 @@ done
 # Then the mean of the last epochs' weights (stochastic weight averaging
 # over epochs at the low rate): epochs 27-30 averaged gave float E_pos
 # 59.8 mm against 66.2 mm for epoch 30 alone, E_ori 3.34 against 3.31°;
-# epochs 30-33 (shipped) 58.2 mm, 3.15°.
+# epochs 30-33 58.2 mm, 3.15°; epochs 32-35 (shipped) 53.9 mm, 3.03°.
 shipped_pose="$work/pose.safetensors"
 if [ "$average_epochs" -gt 1 ]; then
     averaged=()
@@ -110,11 +110,12 @@ if [ "$average_epochs" -gt 1 ]; then
     "${orbpose[@]}" average --out "$work/pose-average.safetensors" "${averaged[@]}"
     shipped_pose="$work/pose-average.safetensors"
 fi
-# Then the XY and Z heads refitted by least squares on training pairs: the
-# position terms are under 1 % of the loss, so the heads never settle on
-# the trunk (the 30-33 mean under-estimated depth by 19 mm on its own
-# training pairs; refitted, its float E_pos went from 58.2 to 54.2 mm,
-# E_ori unchanged).
+# Then the XY and Z heads re-centred on training pairs (each bias moved by
+# the head's mean error there): the position terms are under 1 % of the
+# loss, so the heads never settle on the trunk (the 32-35 mean
+# under-estimated depth by 9.0 mm on 4,096 of its training pairs, the 30-33
+# mean by 19 mm; re-centred, the 32-35 mean's float E_pos on the test split
+# went from 53.9 to 53.0 mm, E_ori unchanged).
 if [ "$refit_pairs" -gt 0 ]; then
     "${orbpose[@]}" refit-heads --checkpoint "$shipped_pose" --fusion "$work/fusion.safetensors" \
         --data "$work/train15k" --data "$work/dark-train" --pairs "$refit_pairs" --out "$work/pose-refit.safetensors"
