@@ -131,10 +131,9 @@ pub struct RefitHeadsArgs {
 pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
     let name = a.model.as_deref().unwrap_or("vipe-pose");
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
-    let mut data = Dataset::load_all(&a.data, GRID_WIDTH, GRID_HEIGHT, None)?;
-    let order = train::shuffled(data.samples.len(), a.seed, 0);
-    let mut samples: Vec<_> = data.samples.into_iter().map(Some).collect();
-    data.samples = order.iter().take(a.pairs).filter_map(|&i| samples[i].take()).collect();
+    let total = Dataset::count_all(&a.data)?;
+    let order = train::shuffled(total, a.seed, 0);
+    let data = Dataset::load_rows(&a.data, GRID_WIDTH, GRID_HEIGHT, &order[..a.pairs.min(total)])?;
     let inputs = a.pose_input.input.images(&data, a.pose_input.fusion_net()?.as_ref())?;
     let (h, w) = (data.height, data.width);
     let started = std::time::Instant::now();
