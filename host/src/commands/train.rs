@@ -179,11 +179,11 @@ fn write_sidecar(
     edit: impl FnOnce(&mut serde_json::Value),
 ) -> Result<(), String> {
     let mut sidecar = from
-        .and_then(|p| std::fs::read_to_string(p.with_extension("json")).ok())
+        .and_then(|p| std::fs::read_to_string(train::sidecar_path(p)).ok())
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         .unwrap_or_else(|| serde_json::json!({}));
     edit(&mut sidecar);
-    let path = out.with_extension("json");
+    let path = train::sidecar_path(out);
     std::fs::write(&path, format!("{sidecar:#}\n")).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 

@@ -99,29 +99,39 @@ fn parse_row(
     Ok(Sample { index: row, visible: vis.data, infrared, truth })
 }
 
+/// The text of `dir`'s `labels.csv`.
+fn labels_of(dir: &Path) -> Result<String, String> {
+    let p = dir.join("labels.csv");
+    std::fs::read_to_string(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))
+}
+
+/// Reads a file `labels.csv` names, relative to `dir`.
+fn reader(dir: &Path) -> impl Fn(&str) -> Result<Vec<u8>, String> + Copy + '_ {
+    move |rel: &str| {
+        let p = dir.join(rel);
+        std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))
+    }
+}
+
+/// The column names and the data rows of a `labels.csv`.
+fn split_labels(labels: &str) -> Result<(Vec<&str>, std::str::Lines<'_>), String> {
+    let mut lines = labels.lines();
+    let header = lines.next().ok_or("labels.csv is empty")?.split(',').collect();
+    Ok((header, lines))
+}
+
 impl Dataset {
     /// Loads every pair of `dir`, box-downscaling images larger than
     /// `width × height` by the integer factor that fits; at most `limit`
     /// pairs when given.
     pub fn load(dir: &Path, width: usize, height: usize, limit: Option<usize>) -> Result<Self, String> {
-        let labels = std::fs::read_to_string(dir.join("labels.csv"))
-            .map_err(|e| format!("cannot read {}: {e}", dir.join("labels.csv").display()))?;
-        let read = |rel: &str| -> Result<Vec<u8>, String> {
-            let p = dir.join(rel);
-            std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))
-        };
-        Self::from_labels(&labels, read, width, height, limit).map_err(|e| format!("{}: {e}", dir.display()))
+        Self::from_labels(&labels_of(dir)?, reader(dir), width, height, limit)
+            .map_err(|e| format!("{}: {e}", dir.display()))
     }
 
     /// How many pairs the `labels.csv` files of `dirs` list together.
     pub fn count_all(dirs: &[PathBuf]) -> Result<usize, String> {
-        dirs.iter()
-            .map(|dir| {
-                let p = dir.join("labels.csv");
-                let text = std::fs::read_to_string(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
-                Ok(text.lines().count().saturating_sub(1))
-            })
-            .sum()
+        dirs.iter().map(|dir| Ok(labels_of(dir)?.lines().count().saturating_sub(1))).sum()
     }
 
     /// Pairs `rows` of the set [`Self::load_all`] would load from `dirs`
@@ -131,18 +141,12 @@ impl Dataset {
         let mut slots: Vec<Option<Sample>> = (0..rows.len()).map(|_| None).collect();
         let mut first = 0;
         for dir in dirs {
-            let labels = std::fs::read_to_string(dir.join("labels.csv"))
-                .map_err(|e| format!("cannot read {}: {e}", dir.join("labels.csv").display()))?;
-            let mut lines = labels.lines();
-            let header: Vec<&str> = lines.next().ok_or("labels.csv is empty")?.split(',').collect();
+            let labels = labels_of(dir)?;
+            let (header, lines) = split_labels(&labels)?;
             let lines: Vec<&str> = lines.collect();
-            let read = |rel: &str| -> Result<Vec<u8>, String> {
-                let p = dir.join(rel);
-                std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))
-            };
             for (slot, &r) in slots.iter_mut().zip(rows) {
                 if let Some((row, line)) = r.checked_sub(first).and_then(|row| lines.get(row).map(|l| (row, l))) {
-                    let sample = parse_row(&header, line, row, read, width, height);
+                    let sample = parse_row(&header, line, row, reader(dir), width, height);
                     *slot = Some(sample.map_err(|e| format!("{}: {e}", dir.display()))?);
                 }
             }
@@ -179,8 +183,7 @@ impl Dataset {
         height: usize,
         limit: Option<usize>,
     ) -> Result<Self, String> {
-        let mut lines = labels.lines();
-        let header: Vec<&str> = lines.next().ok_or("labels.csv is empty")?.split(',').collect();
+        let (header, lines) = split_labels(labels)?;
         let mut samples = Vec::new();
         for (row, line) in lines.enumerate().take(limit.unwrap_or(usize::MAX)) {
             samples.push(parse_row(&header, line, row, &read, width, height)?);

@@ -172,7 +172,8 @@ pub(crate) struct History {
     init: serde_json::Value,
 }
 
-fn sidecar_path(checkpoint: &Path) -> PathBuf {
+/// The JSON sidecar beside a checkpoint.
+pub(crate) fn sidecar_path(checkpoint: &Path) -> PathBuf {
     checkpoint.with_extension("json")
 }
 
