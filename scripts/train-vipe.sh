@@ -19,14 +19,15 @@
 #   SETTLE_RUNS          then epochs on the same pairs at a lower rate, as
 #                        runs of so many epochs each, every run resumed from
 #                        the last with Adam starting afresh (default
-#                        "1 2 3 3 1 1": the shipped weights, epochs 25,
-#                        26-27, 28-30, 31-33, 34 and 35, run as they were)
+#                        "1 2 3 3 1 1 2": the shipped weights, epochs 25,
+#                        26-27, 28-30, 31-33, 34, 35 and 36-37, run as
+#                        they were)
 #   SETTLE_LR            their base learning rate (default 1.95e-4: the
 #                        schedule's decay, x0.8 every 7 epochs, makes it
 #                        1.0e-4 at epoch 25)
 #   AVERAGE_EPOCHS       the shipped pose checkpoint is the mean of the
 #                        weights of the last so many epochs (`orbpose
-#                        average`; default 4: epochs 32-35; 1: the last as is)
+#                        average`; default 4: epochs 34-37; 1: the last as is)
 #   REFIT_PAIRS          training pairs the position heads of that
 #                        checkpoint are re-centred on (`orbpose
 #                        refit-heads`; default 4096; 0: none)
@@ -48,7 +49,7 @@ pose_lr=${POSE_LR:-5e-4}
 fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
 dark_epochs=${DARK_EPOCHS:-2}
-settle_runs=${SETTLE_RUNS:-1 2 3 3 1 1}
+settle_runs=${SETTLE_RUNS:-1 2 3 3 1 1 2}
 average_epochs=${AVERAGE_EPOCHS:-4}
 settle_lr=${SETTLE_LR:-1.95e-4}
 refit_pairs=${REFIT_PAIRS:-4096}
@@ -102,7 +103,8 @@ done
 # Then the mean of the last epochs' weights (stochastic weight averaging
 # over epochs at the low rate): epochs 27-30 averaged gave float E_pos
 # 59.8 mm against 66.2 mm for epoch 30 alone, E_ori 3.34 against 3.31°;
-# epochs 30-33 58.2 mm, 3.15°; epochs 32-35 (shipped) 53.9 mm, 3.03°.
+# epochs 30-33 58.2 mm, 3.15°; epochs 32-35 53.9 mm, 3.03°; epochs 34-37
+# (shipped) 53.1 mm, 3.00°.
 shipped_pose="$work/pose.safetensors"
 if [ "$average_epochs" -gt 1 ]; then
     averaged=()
@@ -112,10 +114,11 @@ if [ "$average_epochs" -gt 1 ]; then
 fi
 # Then the XY and Z heads re-centred on training pairs (each bias moved by
 # the head's mean error there): the position terms are under 1 % of the
-# loss, so the heads never settle on the trunk (the 32-35 mean
-# under-estimated depth by 9.0 mm on 4,096 of its training pairs, the 30-33
-# mean by 19 mm; re-centred, the 32-35 mean's float E_pos on the test split
-# went from 53.9 to 53.0 mm, E_ori unchanged).
+# loss, so the heads never settle on the trunk (the 34-37 mean
+# over-estimated depth by 13.2 mm on 4,096 of its training pairs, the 32-35
+# mean under-estimated it by 9.0 mm, the 30-33 mean by 19 mm; re-centred,
+# the 34-37 mean's float E_pos on the test split went from 53.1 to 51.6 mm,
+# E_ori unchanged).
 if [ "$refit_pairs" -gt 0 ]; then
     "${orbpose[@]}" refit-heads --checkpoint "$shipped_pose" --fusion "$work/fusion.safetensors" \
         --data "$work/train15k" --data "$work/dark-train" --pairs "$refit_pairs" --out "$work/pose-refit.safetensors"
