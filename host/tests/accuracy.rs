@@ -15,7 +15,8 @@ use std::sync::OnceLock;
 
 use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 use orbpose_host::commands::eval::evaluate;
-use orbpose_host::eval::pipeline::{PipelineArgs, Precision};
+use orbpose_host::eval::pipeline::{Fuser, PipelineArgs, Precision, load_float};
+use orbpose_host::parity::AlignedBlob;
 use orbpose_host::train::data::Dataset;
 
 /// Allowed growth of each error over its recorded value: 2 % plus a floor.
@@ -90,4 +91,29 @@ fn int8_errors_are_within_ten_percent_of_float() {
         println!("64 rendered pairs: {key} int8 {q:.3}, float {f:.3} ({:+.1} %)", 100.0 * (q - f) / f);
         assert!((q - f).abs() <= INT8_VS_FLOAT * f, "{key}: int8 {q:.3} is not within 10 % of float {f:.3}");
     }
+}
+
+/// `--fusion-blob` (training, calibrating or re-centring a pose network on
+/// the images it sees on board) fuses exactly as the int8 pipeline does
+/// before its pose network, and not as the float fusion network does.
+#[test]
+fn int8_fused_images_are_the_ones_the_pipeline_feeds_its_pose_network() {
+    let data = orbpose_host::samples::dataset().expect("sample");
+    let blob = AlignedBlob::new(orbpose_weights::find("vipe-fusion.blob").expect("shipped fusion blob").bytes);
+    let int8 = Fuser::Int8(blob).images(&data).expect("int8 fusion");
+    let mut seen = Vec::new();
+    PipelineArgs::shipped()
+        .build()
+        .expect("blobs")
+        .each(data.samples.iter().map(|s| (s.visible.clone(), s.infrared.clone())), |_, _, rgb, _| {
+            seen.push(rgb.to_vec());
+        })
+        .expect("int8 pipeline");
+    assert_eq!(int8.len(), data.samples.len());
+    assert!(int8 == seen, "the int8 fused images differ from the pipeline's pose input");
+    let net = load_float("vipe-fusion", &checkpoint("vipe-fusion.safetensors")).expect("fusion checkpoint");
+    let float = Fuser::Float(Box::new(net)).images(&data).expect("float fusion");
+    let differing = int8.iter().zip(&float).filter(|(a, b)| a != b).count();
+    println!("16 sample pairs: {differing} int8-fused images differ from the float-fused ones");
+    assert_eq!(differing, data.samples.len(), "every pair's int8 fusion should differ somewhere from the float one");
 }

@@ -273,3 +273,26 @@ fn weights_on_dead_units_do_not_coarsen_a_channels_scale() {
     println!("Y head's own int8 RMS error: {plain:.5} with the dead unit's weight, {zeroed:.5} without");
     assert!(zeroed * 4.0 < plain, "zeroing the dead input's weight should cut the Y error: {zeroed} against {plain}");
 }
+
+/// The fusion stage on its own refuses buffers of the wrong size, and
+/// leaves them as they were.
+#[test]
+fn the_fusion_stage_refuses_mismatched_buffers() {
+    use orbpose_core::model::Plan;
+    use orbpose_core::model::exec::ValidatedModel;
+    use orbpose_core::model::pipeline::{PipelineError, fuse_in_place};
+
+    let (_, blob) = build(&FUSION, 31);
+    let mut arena = vec![0i8; Plan::new(&FUSION).arena_len()];
+    let fusion = ValidatedModel::new(&FUSION, blob.bytes(), &mut arena).expect("fusion blob");
+    let s = FUSION.shape(FUSION.input());
+    let n = s.h * s.w;
+    for (ir, value, rgb) in [(n - 1, n, 3 * n), (n, n + 1, 3 * n), (n, n, 3 * n - 3)] {
+        let (infrared, mut v, mut c) = (vec![7u8; ir], vec![9u8; value], vec![11u8; rgb]);
+        let r = fuse_in_place(&fusion, &infrared, &mut arena, &mut v, &mut c);
+        assert!(matches!(r, Err(PipelineError::Shape)), "{ir}, {value}, {rgb}: {r:?}");
+        assert!(v.iter().all(|&x| x == 9) && c.iter().all(|&x| x == 11), "buffers touched");
+    }
+    let (infrared, mut v, mut c) = (vec![7u8; n], vec![0u8; n], vec![11u8; 3 * n]);
+    fuse_in_place(&fusion, &infrared, &mut arena, &mut v, &mut c).expect("the right sizes fuse");
+}

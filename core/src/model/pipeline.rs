@@ -139,6 +139,47 @@ pub fn centre_pixel(p: u8) -> i8 {
     p.wrapping_sub(128).cast_signed()
 }
 
+/// The fusion stage on its own, as [`Vipe`] runs it: `rgb` holds the
+/// visible RGB888 image on entry and the fused one (the fused V with the
+/// visible H and S) on exit, `value` receives the fused V; `infrared` is the
+/// 8-bit IR image. `fusion` is a validated fusion network
+/// (`[1, H, W, 2] → [1, H, W, 1]`, sigmoid output) and `arena` its arena.
+///
+/// # Errors
+/// [`PipelineError::Shape`] unless the network's input is two channels of
+/// `pixels` and `infrared` and `value` are `pixels` long and `rgb`
+/// `3 · pixels`; the network's errors.
+pub fn fuse_in_place(
+    fusion: &ValidatedModel<'_>,
+    infrared: &[u8],
+    arena: &mut [i8],
+    value: &mut [u8],
+    rgb: &mut [u8],
+) -> Result<(), PipelineError> {
+    let s = fusion.arch().shape(fusion.arch().input());
+    let n = s.h * s.w;
+    if s.c != 2 || infrared.len() != n || value.len() != n || rgb.len() != 3 * n {
+        return Err(PipelineError::Shape);
+    }
+    color::rgb_to_value(rgb, value)?;
+    let input = fusion.input_mut(arena)?;
+    for ((pair, &v), &ir) in input.chunks_exact_mut(2).zip(value.iter()).zip(infrared) {
+        if let [a, b] = pair {
+            *a = centre_pixel(v);
+            *b = centre_pixel(ir);
+        }
+    }
+    fusion.run(arena)?;
+    let fused = fusion.output(arena, FUSED_OUTPUT)?;
+    for (v, &q) in value.iter_mut().zip(fused) {
+        // Sigmoid output q in -128..=127 is (q + 128) / 256.
+        let level = (i32::from(q) + 128) as u32;
+        *v = ((level * 255 + 128) / 256) as u8;
+    }
+    color::replace_value(rgb, value)?;
+    Ok(())
+}
+
 impl<'a> Vipe<'a> {
     /// Validates the networks (fusion `None`: the "no fusion" ablation,
     /// visible RGB straight into the pose network) and checks that their
@@ -239,22 +280,7 @@ impl<'a> Vipe<'a> {
         }
         let start = now();
         if let Some(fusion) = &self.fusion {
-            color::rgb_to_value(ws.fused_rgb, ws.fused_value)?;
-            let input = fusion.input_mut(ws.arena)?;
-            for ((pair, &v), &ir) in input.chunks_exact_mut(2).zip(ws.fused_value.iter()).zip(infrared) {
-                if let [a, b] = pair {
-                    *a = centre_pixel(v);
-                    *b = centre_pixel(ir);
-                }
-            }
-            fusion.run(ws.arena)?;
-            let fused = fusion.output(ws.arena, FUSED_OUTPUT)?;
-            for (v, &q) in ws.fused_value.iter_mut().zip(fused) {
-                // Sigmoid output q in -128..=127 is (q + 128) / 256.
-                let level = (i32::from(q) + 128) as u32;
-                *v = ((level * 255 + 128) / 256) as u8;
-            }
-            color::replace_value(ws.fused_rgb, ws.fused_value)?;
+            fuse_in_place(fusion, infrared, ws.arena, ws.fused_value, ws.fused_rgb)?;
         }
         let fused = now();
         let input = self.pose.input_mut(ws.arena)?;

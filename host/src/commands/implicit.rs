@@ -51,7 +51,7 @@ pub struct ImplicitEvalArgs {
 
 /// The pairs' RGB inputs: fused by `--fusion`, or one sensor's image.
 pub fn inputs(set: &GtSet, pose_input: &PoseInputArgs) -> Result<Vec<Vec<u8>>, String> {
-    pose_input.input.images(&set.images, pose_input.fusion_net()?.as_ref())
+    pose_input.input.images(&set.images, pose_input.fuser()?.as_ref())
 }
 
 /// Reads a blob and the description it names.

@@ -41,7 +41,7 @@ pub fn run(a: &ParityArgs) -> Result<(), String> {
     let (net, _) = FloatNet::load(arch, &a.checkpoint, &Device::Cpu)
         .map_err(|e| format!("cannot load {}: {e}", a.checkpoint.display()))?;
     let blob = AlignedBlob::new(&std::fs::read(&a.blob).map_err(|e| format!("cannot read {}: {e}", a.blob.display()))?);
-    let pixels = calibration_pixels(arch, &a.data, a.pairs, a.pose_input.input, a.pose_input.fusion_net()?.as_ref())?;
+    let pixels = calibration_pixels(arch, &a.data, a.pairs, a.pose_input.input, a.pose_input.fuser()?.as_ref())?;
     let s = arch.shape(arch.input());
     let n = pixels.len() / (s.h * s.w * s.c);
     let cmp = parity::compare(&net, blob.bytes(), &pixels, n)?;

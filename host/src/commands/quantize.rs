@@ -7,7 +7,7 @@ use candle_core::Device;
 use orbpose_core::model::Arch;
 use orbpose_core::model::vipe::{GRID_HEIGHT, GRID_WIDTH};
 
-use crate::eval::pipeline::{Input, PoseInputArgs};
+use crate::eval::pipeline::{Fuser, Input, PoseInputArgs};
 use crate::float::FloatNet;
 use crate::inspect;
 use crate::quantize::{
@@ -55,13 +55,14 @@ pub struct QuantizeArgs {
 
 /// Inputs of `arch` from the first `n` pairs of a rendered folder, as 8-bit
 /// NHWC: (V, IR) for the fusion network; for a pose network the fused RGB
-/// (`input` fused, with the fusion checkpoint) or the visible or IR image.
+/// (`input` fused, by the fusion checkpoint or blob) or the visible or IR
+/// image.
 pub fn calibration_pixels(
     arch: &Arch,
     dir: &Path,
     n: usize,
     input: Input,
-    fusion: Option<&FloatNet>,
+    fusion: Option<&Fuser>,
 ) -> Result<Vec<u8>, String> {
     if arch.name().starts_with("implicit-pose") {
         return implicit_crops(arch, dir, n, input, fusion);
@@ -78,13 +79,7 @@ pub fn calibration_pixels(
 /// The implicit-pose network's inputs: crops around the visible boxes of
 /// the first `n` instances (at least 10 % visible) of a folder rendered
 /// with `--ground-truth`, zoom 1.5, with their class planes.
-fn implicit_crops(
-    arch: &Arch,
-    dir: &Path,
-    n: usize,
-    input: Input,
-    fusion: Option<&FloatNet>,
-) -> Result<Vec<u8>, String> {
+fn implicit_crops(arch: &Arch, dir: &Path, n: usize, input: Input, fusion: Option<&Fuser>) -> Result<Vec<u8>, String> {
     use crate::implicit::data::{GtSet, ZOOM_SCALE, roi_sample};
     use crate::implicit::train::{roi_input, trainable};
     let set = GtSet::load(dir, None)?;
@@ -115,8 +110,7 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             let dir = a.calibration.as_deref().ok_or("--checkpoint needs --calibration DIR")?;
             let (net, _) = FloatNet::load(arch, ckpt, &Device::Cpu)
                 .map_err(|e| format!("cannot load checkpoint {}: {e}", ckpt.display()))?;
-            let pixels =
-                calibration_pixels(arch, dir, images, a.pose_input.input, a.pose_input.fusion_net()?.as_ref())?;
+            let pixels = calibration_pixels(arch, dir, images, a.pose_input.input, a.pose_input.fuser()?.as_ref())?;
             let s = arch.shape(arch.input());
             let n = pixels.len() / (s.h * s.w * s.c);
             let x =
@@ -130,7 +124,7 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
             };
             (
                 blob,
-                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.pose_input.fusion, "input": a.pose_input.input.name(), "bias_correction": a.bias_correction, "silent_inputs_zeroed": silent }),
+                serde_json::json!({ "checkpoint": ckpt, "calibration": dir, "fusion": a.pose_input.fusion, "fusion_blob": a.pose_input.fusion_blob, "input": a.pose_input.input.name(), "bias_correction": a.bias_correction, "silent_inputs_zeroed": silent }),
             )
         }
         (None, Some(seed)) => {

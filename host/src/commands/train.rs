@@ -134,7 +134,7 @@ pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
     let total = Dataset::count_all(&a.data)?;
     let order = train::shuffled(total, a.seed, 0);
     let data = Dataset::load_rows(&a.data, GRID_WIDTH, GRID_HEIGHT, &order[..a.pairs.min(total)])?;
-    let inputs = a.pose_input.input.images(&data, a.pose_input.fusion_net()?.as_ref())?;
+    let inputs = a.pose_input.input.images(&data, a.pose_input.fuser()?.as_ref())?;
     let (h, w) = (data.height, data.width);
     let started = std::time::Instant::now();
     let batches = inputs.chunks(32).zip(data.samples.chunks(32)).map(|(chunk, samples)| {
@@ -227,7 +227,7 @@ pub fn run(a: &TrainArgs) -> Result<(), String> {
     let report = if fusion_stage {
         train::train_fusion(arch, &data, &opts)?.1
     } else {
-        let inputs = a.pose_input.input.images(&data, a.pose_input.fusion_net()?.as_ref())?;
+        let inputs = a.pose_input.input.images(&data, a.pose_input.fuser()?.as_ref())?;
         train::train_pose(arch, &data, &inputs, &opts)?.1
     };
     print_report(name, &report, a);

@@ -16,7 +16,8 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::{D, Device};
-use orbpose_core::model::pipeline::{PoseEstimate, PoseScaling, Vipe, Workspace};
+use orbpose_core::model::exec::ValidatedModel;
+use orbpose_core::model::pipeline::{PoseEstimate, PoseScaling, Vipe, Workspace, fuse_in_place};
 use orbpose_core::model::vipe::{self, GRID_HEIGHT, GRID_WIDTH, ORIENTATION_OUTPUT, XY_OUTPUT, Z_OUTPUT};
 use orbpose_core::model::{self, Arch, blob};
 use orbpose_core::orientation::{self, Orientation, OrientationGrid};
@@ -64,17 +65,76 @@ impl Input {
 
     /// The RGB image a pose network sees for each pair of `data`: fused by
     /// `fusion` (needed for [`Self::Fused`]), or one sensor's image.
-    pub fn images(self, data: &train::data::Dataset, fusion: Option<&FloatNet>) -> Result<Vec<Vec<u8>>, String> {
+    pub fn images(self, data: &train::data::Dataset, fusion: Option<&Fuser>) -> Result<Vec<Vec<u8>>, String> {
         match (self, fusion) {
-            (Self::Fused, Some(net)) => train::fused_images(net, data),
+            (Self::Fused, Some(fuser)) => fuser.images(data),
             (Self::Fused, None) => {
-                Err("the fused input needs --fusion CHECKPOINT (or --input visible|infrared)".into())
+                Err("the fused input needs --fusion CHECKPOINT or --fusion-blob BLOB (or --input visible|infrared)"
+                    .into())
             }
             (single, _) => {
                 Ok(data.samples.iter().filter_map(|s| single.single_sensor_image(&s.visible, &s.infrared)).collect())
             }
         }
     }
+}
+
+/// What fuses the images a pose network sees.
+pub enum Fuser {
+    /// The float fusion checkpoint (candle), the fused V rounded to 8 bits.
+    Float(Box<FloatNet>),
+    /// An int8 fusion blob run by the core: the images the pose network
+    /// sees on board, which differ from the float network's by its
+    /// quantisation.
+    Int8(AlignedBlob),
+}
+
+impl Fuser {
+    /// The fused RGB image of every pair of `data`.
+    pub fn images(&self, data: &train::data::Dataset) -> Result<Vec<Vec<u8>>, String> {
+        match self {
+            Self::Float(net) => train::fused_images(net, data),
+            Self::Int8(blob) => fused_images_int8(blob, data),
+        }
+    }
+}
+
+/// The fused RGB image of every pair of `data` as the board makes it: the
+/// core's fusion stage ([`fuse_in_place`]) on an int8 fusion blob, the
+/// pairs spread over the available cores.
+pub fn fused_images_int8(blob: &AlignedBlob, data: &train::data::Dataset) -> Result<Vec<Vec<u8>>, String> {
+    let arch = blob_arch(blob, "fusion")?;
+    let s = arch.shape(arch.input());
+    if (s.h, s.w, s.c) != (data.height, data.width, 2) {
+        return Err(format!(
+            "the fusion blob takes {}x{} pairs of 2 channels, the data is {}x{}",
+            s.w, s.h, data.width, data.height
+        ));
+    }
+    let per_worker = data.samples.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
+    let parts: Vec<Result<Vec<Vec<u8>>, String>> = data
+        .samples
+        .par_chunks(per_worker)
+        .map(|part| {
+            let mut arena = vec![0i8; vipe::PIPELINE_ARENA];
+            let fusion =
+                ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("fusion blob refused: {e}"))?;
+            let mut value = vec![0u8; s.h * s.w];
+            part.iter()
+                .map(|sample| {
+                    let mut rgb = sample.visible.clone();
+                    fuse_in_place(&fusion, &sample.infrared, &mut arena, &mut value, &mut rgb)
+                        .map_err(|e| format!("pair {}: {e}", sample.index))?;
+                    Ok(rgb)
+                })
+                .collect()
+        })
+        .collect();
+    let mut out = Vec::with_capacity(data.samples.len());
+    for part in parts {
+        out.extend(part?);
+    }
+    Ok(out)
 }
 
 /// Arithmetic of the networks.
@@ -109,6 +169,11 @@ pub struct PoseInputArgs {
     /// Description of the fusion checkpoint.
     #[arg(long, default_value = "vipe-fusion")]
     pub fusion_model: String,
+    /// Instead of `--fusion`: an int8 fusion blob, run by the core, whose
+    /// fused images (those the pose network sees on board) a pose network
+    /// sees.
+    #[arg(long, conflicts_with = "fusion")]
+    pub fusion_blob: Option<PathBuf>,
     /// The fused image, or the visible or IR image alone (the paper's
     /// input comparison and no-fusion ablation).
     #[arg(long, value_enum, default_value_t)]
@@ -116,9 +181,13 @@ pub struct PoseInputArgs {
 }
 
 impl PoseInputArgs {
-    /// The fusion network of `--fusion` / `--fusion-model`, if given.
-    pub fn fusion_net(&self) -> Result<Option<FloatNet>, String> {
-        self.fusion.as_deref().map(|p| load_float(&self.fusion_model, p)).transpose()
+    /// The fusion network of `--fusion` / `--fusion-model` or of
+    /// `--fusion-blob`, if given.
+    pub fn fuser(&self) -> Result<Option<Fuser>, String> {
+        if let Some(p) = &self.fusion_blob {
+            return blob_bytes(Some(p), "vipe-fusion.blob").map(|b| Some(Fuser::Int8(b)));
+        }
+        self.fusion.as_deref().map(|p| load_float(&self.fusion_model, p).map(|net| Fuser::Float(Box::new(net)))).transpose()
     }
 }
 
