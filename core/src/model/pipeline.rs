@@ -146,9 +146,9 @@ pub fn centre_pixel(p: u8) -> i8 {
 /// (`[1, H, W, 2] → [1, H, W, 1]`, sigmoid output) and `arena` its arena.
 ///
 /// # Errors
-/// [`PipelineError::Shape`] unless the network's input is two channels of
-/// `pixels` and `infrared` and `value` are `pixels` long and `rgb`
-/// `3 · pixels`; the network's errors.
+/// [`PipelineError::Shape`] unless the network maps two channels of
+/// `pixels` to one of the same size and `infrared` and `value` are
+/// `pixels` long and `rgb` `3 · pixels`; the network's errors.
 pub fn fuse_in_place(
     fusion: &ValidatedModel<'_>,
     infrared: &[u8],
@@ -156,9 +156,16 @@ pub fn fuse_in_place(
     value: &mut [u8],
     rgb: &mut [u8],
 ) -> Result<(), PipelineError> {
-    let s = fusion.arch().shape(fusion.arch().input());
+    let arch = fusion.arch();
+    let s = arch.shape(arch.input());
     let n = s.h * s.w;
-    if s.c != 2 || infrared.len() != n || value.len() != n || rgb.len() != 3 * n {
+    let out = arch.outputs().get(FUSED_OUTPUT).map(|&t| arch.shape(t));
+    if s.c != 2
+        || out.map(|o| (o.h, o.w, o.c)) != Some((s.h, s.w, 1))
+        || infrared.len() != n
+        || value.len() != n
+        || rgb.len() != 3 * n
+    {
         return Err(PipelineError::Shape);
     }
     color::rgb_to_value(rgb, value)?;
