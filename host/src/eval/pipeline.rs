@@ -187,7 +187,10 @@ impl PoseInputArgs {
         if let Some(p) = &self.fusion_blob {
             return blob_bytes(Some(p), "vipe-fusion.blob").map(|b| Some(Fuser::Int8(b)));
         }
-        self.fusion.as_deref().map(|p| load_float(&self.fusion_model, p).map(|net| Fuser::Float(Box::new(net)))).transpose()
+        self.fusion
+            .as_deref()
+            .map(|p| load_float(&self.fusion_model, p).map(|net| Fuser::Float(Box::new(net))))
+            .transpose()
     }
 }
 
