@@ -111,26 +111,33 @@ pub fn fused_images_int8(blob: &AlignedBlob, data: &train::data::Dataset) -> Res
             s.w, s.h, data.width, data.height
         ));
     }
-    let per_worker = data.samples.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
-    let parts: Vec<Result<Vec<Vec<u8>>, String>> = data
-        .samples
-        .par_chunks(per_worker)
-        .map(|part| {
-            let mut arena = vec![0i8; vipe::PIPELINE_ARENA];
-            let fusion =
-                ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("fusion blob refused: {e}"))?;
-            let mut value = vec![0u8; s.h * s.w];
-            part.iter()
-                .map(|sample| {
-                    let mut rgb = sample.visible.clone();
-                    fuse_in_place(&fusion, &sample.infrared, &mut arena, &mut value, &mut rgb)
-                        .map_err(|e| format!("pair {}: {e}", sample.index))?;
-                    Ok(rgb)
-                })
-                .collect()
-        })
-        .collect();
-    let mut out = Vec::with_capacity(data.samples.len());
+    per_worker(&data.samples, |_, part| {
+        let mut arena = vec![0i8; vipe::PIPELINE_ARENA];
+        let fusion =
+            ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("fusion blob refused: {e}"))?;
+        let mut value = vec![0u8; s.h * s.w];
+        part.iter()
+            .map(|sample| {
+                let mut rgb = sample.visible.clone();
+                fuse_in_place(&fusion, &sample.infrared, &mut arena, &mut value, &mut rgb)
+                    .map_err(|e| format!("pair {}: {e}", sample.index))?;
+                Ok(rgb)
+            })
+            .collect()
+    })
+}
+
+/// `work(first, chunk)` on one contiguous chunk of `items` per available
+/// core (each worker sets up its own arena and validated networks once, as
+/// a board does), the results concatenated in the items' order.
+fn per_worker<T: Sync, R: Send>(
+    items: &[T],
+    work: impl Fn(usize, &[T]) -> Result<Vec<R>, String> + Sync,
+) -> Result<Vec<R>, String> {
+    let size = items.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
+    let parts: Vec<Result<Vec<R>, String>> =
+        items.par_chunks(size).enumerate().map(|(chunk, part)| work(chunk * size, part)).collect();
+    let mut out = Vec::with_capacity(items.len());
     for part in parts {
         out.extend(part?);
     }
@@ -379,18 +386,9 @@ impl Int8Pipeline {
         for (k, (v, ir)) in pairs.iter().enumerate() {
             check_pair(k, v, ir)?;
         }
-        let per_worker = pairs.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
-        let results: Vec<Result<Vec<Outcome>, String>> = pairs
-            .par_chunks(per_worker)
-            .enumerate()
-            .map(|(chunk, part)| self.run_chunk(chunk * per_worker, part))
-            .collect();
-        let mut k = 0;
-        for part in results {
-            for (estimate, rgb, fused) in part? {
-                f(k, estimate, &rgb, fused.as_deref());
-                k += 1;
-            }
+        let outcomes = per_worker(&pairs, |first, part| self.run_chunk(first, part))?;
+        for (k, (estimate, rgb, fused)) in outcomes.into_iter().enumerate() {
+            f(k, estimate, &rgb, fused.as_deref());
         }
         Ok(())
     }
