@@ -114,12 +114,13 @@ init_args=()
 # The float pose network a variant ships: the trained one, its heads
 # re-centred unless REFIT_PAIRS is 0.
 pose_checkpoint() { if [ "$refit_pairs" -gt 0 ]; then echo "$work/nets/$1.refit.safetensors"; else echo "$work/nets/$1.safetensors"; fi; }
-# Pose networks: VARIANT MODEL INPUT FUSION-NET; re-centred and quantised
-# as the shipped network is.
+# Pose networks: VARIANT MODEL INPUT FUSION-NET; trained, re-centred and
+# quantised as the shipped network's last epochs were: a fused variant sees
+# the images its fusion network's int8 blob makes, as on board.
 pose_net() {
     local fusion_args=() ck
     ck=$(pose_checkpoint "$1")
-    [ "$3" = fused ] && fusion_args=(--fusion "$work/nets/$4.safetensors" --fusion-model "$(fusion_model "$4")")
+    [ "$3" = fused ] && fusion_args=(--fusion-blob "$work/nets/$4.int8.blob")
     "${orbpose[@]}" train --stage pose --model "$2" --input "$3" "${fusion_args[@]}" "${training[@]}" \
         "${limit_args[@]}" --epochs "$epochs" --lr "$lr" --position-weight "$position_weight" "${init_args[@]}" \
         --out "$work/nets/$1.safetensors" --resume
