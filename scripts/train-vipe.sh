@@ -25,9 +25,14 @@
 #   SETTLE_LR            their base learning rate (default 1.95e-4: the
 #                        schedule's decay, x0.8 every 7 epochs, makes it
 #                        1.0e-4 at epoch 25)
+#   INT8_FUSED_RUNS      then epochs on the same pairs at the same rate with
+#                        the pose network's input fused by the int8 fusion
+#                        blob, as on board, instead of the float fusion
+#                        network; runs as in SETTLE_RUNS (default "1 3": the
+#                        shipped weights, epochs 38 and 39-41; "": none)
 #   AVERAGE_EPOCHS       the shipped pose checkpoint is the mean of the
 #                        weights of the last so many epochs (`orbpose
-#                        average`; default 4: epochs 34-37; 1: the last as is)
+#                        average`; default 4: epochs 38-41; 1: the last as is)
 #   REFIT_PAIRS          training pairs the position heads of that
 #                        checkpoint are re-centred on (`orbpose
 #                        refit-heads`; default 4096; 0: none)
@@ -50,6 +55,7 @@ fine_epochs=${FINE_EPOCHS:-2}
 position_weight=${POSITION_WEIGHT:-100}
 dark_epochs=${DARK_EPOCHS:-2}
 settle_runs=${SETTLE_RUNS:-1 2 3 3 1 1 2}
+int8_fused_runs=${INT8_FUSED_RUNS-1 3}
 average_epochs=${AVERAGE_EPOCHS:-4}
 settle_lr=${SETTLE_LR:-1.95e-4}
 refit_pairs=${REFIT_PAIRS:-4096}
@@ -89,7 +95,7 @@ mkdir -p "$work" weights/blobs
 # 3.55, 3.58, 3.46, 3.31°; 31-33: see the README).
 reached=$((pose_epochs + fine_epochs + dark_epochs))
 settle_total=0
-for run in $settle_runs; do settle_total=$((settle_total + run)); done
+for run in $settle_runs $int8_fused_runs; do settle_total=$((settle_total + run)); done
 if [ "$average_epochs" -gt "$settle_total" ]; then
     echo "AVERAGE_EPOCHS=$average_epochs: only the $settle_total settle epochs keep their checkpoints" >&2
     exit 2
@@ -100,11 +106,37 @@ for run in $settle_runs; do
         --data "$work/dark-train" --epochs "$reached" --lr "$settle_lr" --position-weight "$position_weight" \
         --out "$work/pose.safetensors" --resume --keep-epochs
 done
+
+# The float checkpoints ship beside the blobs (the float column of the
+# evaluation, and what the blobs were quantised from).
+mkdir -p weights/checkpoints
+# Their JSON sidecars hold each stage's options, per-epoch losses and last
+# command.
+cp "$work/fusion.safetensors" weights/checkpoints/vipe-fusion.safetensors
+cp "$work/fusion.json" weights/checkpoints/vipe-fusion.json
+ckpt=weights/checkpoints
+"${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$ckpt/vipe-fusion.safetensors" --calibration "$work/train" \
+    --out weights/blobs/vipe-fusion.blob
+# From here on the pose network sees what it sees on board: images fused by
+# the int8 core on that blob. About 0.06 deg of the int8 E_ori's 0.08 over
+# float came from those images (float fusion with an int8 pose network:
+# 3.022 deg; both int8: 3.081, float 3.000; the 34-37 mean); one epoch on
+# them (38, from 37) took the single epoch's int8-over-float gap from
+# 0.072 to 0.044 deg. The heads are re-centred, and the pose network
+# calibrated, on the same images.
+pose_fusion=(--fusion "$work/fusion.safetensors")
+if [ -n "${int8_fused_runs// /}" ]; then pose_fusion=(--fusion-blob weights/blobs/vipe-fusion.blob); fi
+for run in $int8_fused_runs; do
+    reached=$((reached + run))
+    "${orbpose[@]}" train --stage pose "${pose_fusion[@]}" --data "$work/train15k" \
+        --data "$work/dark-train" --epochs "$reached" --lr "$settle_lr" --position-weight "$position_weight" \
+        --out "$work/pose.safetensors" --resume --keep-epochs
+done
 # Then the mean of the last epochs' weights (stochastic weight averaging
 # over epochs at the low rate): epochs 27-30 averaged gave float E_pos
 # 59.8 mm against 66.2 mm for epoch 30 alone, E_ori 3.34 against 3.31°;
 # epochs 30-33 58.2 mm, 3.15°; epochs 32-35 53.9 mm, 3.03°; epochs 34-37
-# (shipped) 53.1 mm, 3.00°.
+# 53.1 mm, 3.00°; epochs 38-41 (shipped, int8-fused) 53.1 mm, 2.86°.
 shipped_pose="$work/pose.safetensors"
 if [ "$average_epochs" -gt 1 ]; then
     averaged=()
@@ -114,34 +146,24 @@ if [ "$average_epochs" -gt 1 ]; then
 fi
 # Then the XY and Z heads re-centred on training pairs (each bias moved by
 # the head's mean error there): the position terms are under 1 % of the
-# loss, so the heads never settle on the trunk (the 34-37 mean
-# over-estimated depth by 13.2 mm on 4,096 of its training pairs, the 32-35
-# mean under-estimated it by 9.0 mm, the 30-33 mean by 19 mm; re-centred,
-# the 34-37 mean's float E_pos on the test split went from 53.1 to 51.6 mm,
-# E_ori unchanged).
+# loss, so the heads never settle on the trunk (the 38-41 mean
+# under-estimated depth by 17.8 mm on 4,096 of its training pairs, the 34-37
+# mean over-estimated it by 13.2 mm, the 32-35 mean under-estimated it by
+# 9.0 mm; re-centred, the 38-41 mean's float E_pos on the test split went
+# from 53.1 to 50.0 mm, E_ori unchanged).
 if [ "$refit_pairs" -gt 0 ]; then
-    "${orbpose[@]}" refit-heads --checkpoint "$shipped_pose" --fusion "$work/fusion.safetensors" \
+    "${orbpose[@]}" refit-heads --checkpoint "$shipped_pose" "${pose_fusion[@]}" \
         --data "$work/train15k" --data "$work/dark-train" --pairs "$refit_pairs" --out "$work/pose-refit.safetensors"
     shipped_pose="$work/pose-refit.safetensors"
 fi
 
-# The float checkpoints ship beside the blobs (the float column of the
-# evaluation, and what the blobs were quantised from).
-mkdir -p weights/checkpoints
-# Their JSON sidecars hold each stage's options, per-epoch losses and last
-# command.
-cp "$work/fusion.safetensors" weights/checkpoints/vipe-fusion.safetensors
-cp "$work/fusion.json" weights/checkpoints/vipe-fusion.json
 cp "$shipped_pose" weights/checkpoints/vipe-pose.safetensors
 cp "${shipped_pose%.safetensors}.json" weights/checkpoints/vipe-pose.json
-ckpt=weights/checkpoints
-"${orbpose[@]}" quantize --model vipe-fusion --checkpoint "$ckpt/vipe-fusion.safetensors" --calibration "$work/train" \
-    --out weights/blobs/vipe-fusion.blob
 # Bias correction takes int8's drift off the position heads (without it the
 # int8 E_pos was 42 % over float, with it 9.6 %; with the weights on dead
 # units zeroed as well, which quantize always does, 4.2 %).
 "${orbpose[@]}" quantize --model vipe-pose --checkpoint "$ckpt/vipe-pose.safetensors" --calibration "$work/train" \
-    --fusion "$ckpt/vipe-fusion.safetensors" --images "$calibration_images" --bias-correction \
+    "${pose_fusion[@]}" --images "$calibration_images" --bias-correction \
     --out weights/blobs/vipe-pose.blob
 # The figures the accuracy regression test holds the shipped weights to.
 [ -f "$work/render64/manifest.json" ] || "${orbpose[@]}" render --out "$work/render64" --split test --seed 3 --count 64 \
