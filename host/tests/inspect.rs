@@ -1,6 +1,7 @@
 //! `orbpose quantize` + `orbpose inspect --json` on the default embedded
 //! configuration (the budgets of the model issue, measured from real
-//! blobs), and `orbpose run` / `eval` / `demo` on those blobs.
+//! blobs), `orbpose run` / `eval` / `demo` on those blobs, and `orbpose
+//! refit-heads` on the shipped checkpoint.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -247,4 +248,69 @@ fn pipeline_options_are_checked() {
     let report: serde_json::Value = serde_json::from_str(&out).expect("JSON");
     assert_eq!(report["input"], "infrared");
     assert!(report["fusion"].is_null(), "no fusion metrics without a fusion network: {report}");
+}
+
+/// `refit-heads` through the command line, on the images the shipped int8
+/// fusion blob makes: the checkpoint it writes has its XY and Z heads
+/// centred on the pairs it was given (re-centring that checkpoint again
+/// finds no bias left), its sidecar keeps the training record and adds the
+/// refit's, and a checkpoint that is not there is refused in one line
+/// without writing anything.
+#[test]
+fn refit_heads_writes_a_checkpoint_centred_on_its_pairs() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let shipped = root.join("weights/checkpoints/vipe-pose.safetensors");
+    let fusion = root.join("weights/blobs/vipe-fusion.blob");
+    let s = samples();
+    let refit = |from: &Path, out: &Path| -> Result<serde_json::Value, String> {
+        let (ok, _, err) = orbpose(&[
+            "refit-heads",
+            "--checkpoint",
+            from.to_str().unwrap(),
+            "--fusion-blob",
+            fusion.to_str().unwrap(),
+            "--data",
+            s.to_str().unwrap(),
+            "--pairs",
+            "16",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        if !ok {
+            return Err(err);
+        }
+        let text = std::fs::read_to_string(out.with_extension("json")).expect("refit sidecar");
+        Ok(serde_json::from_str(&text).expect("sidecar JSON"))
+    };
+    let axes = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array().expect("three axes").iter().map(|a| a.as_f64().expect("metres")).collect()
+    };
+
+    let once = dir().join("refit-once.safetensors");
+    let first = refit(&shipped, &once).expect("refit the shipped checkpoint");
+    let r = &first["refit_heads"];
+    assert_eq!(r["pairs"], 16);
+    let (before, after) = (axes(&r["mean_error_m"]["before"]), axes(&r["mean_error_m"]["after"]));
+    // The shipped heads were centred on 4,096 training pairs, not on these.
+    assert!(before.iter().any(|m| m.abs() > 1e-3), "the samples' mean error is already under 1 mm: {before:?}");
+    assert!(after.iter().all(|m| m.abs() < 1e-4), "not centred: {after:?}");
+    for (b, a) in axes(&r["rms_m"]["before"]).iter().zip(axes(&r["rms_m"]["after"])) {
+        assert!(a <= b + 1e-9, "re-centring raised an rms: {b} -> {a}");
+    }
+    let trained: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(shipped.with_extension("json")).expect("shipped sidecar"))
+            .expect("JSON");
+    assert_eq!(first["losses"], trained["losses"], "the training record was not carried over");
+
+    // What it wrote is what it reported: the written heads find no bias.
+    let second = refit(&once, &dir().join("refit-twice.safetensors")).expect("refit the refitted checkpoint");
+    let left = axes(&second["refit_heads"]["mean_error_m"]["before"]);
+    assert!(left.iter().all(|m| m.abs() < 1e-4), "the written checkpoint's heads are not centred: {left:?}");
+
+    let missing = dir().join("refit-missing.safetensors");
+    let out = dir().join("refit-never.safetensors");
+    let err = refit(&missing, &out).expect_err("a missing checkpoint is refused");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("refit-missing"), "{err}");
+    assert!(!out.exists(), "a refused refit wrote {}", out.display());
 }
