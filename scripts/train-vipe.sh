@@ -100,12 +100,19 @@ if [ "$average_epochs" -gt "$settle_total" ]; then
     echo "AVERAGE_EPOCHS=$average_epochs: only the $settle_total settle epochs keep their checkpoints" >&2
     exit 2
 fi
-for run in $settle_runs; do
-    reached=$((reached + run))
-    "${orbpose[@]}" train --stage pose --fusion "$work/fusion.safetensors" --data "$work/train15k" \
-        --data "$work/dark-train" --epochs "$reached" --lr "$settle_lr" --position-weight "$position_weight" \
-        --out "$work/pose.safetensors" --resume --keep-epochs
-done
+# Runs of epochs on the 17,900 pairs at the settle rate, each resumed from
+# the last and keeping its epochs: RUNS FUSION-ARGS...
+settle() {
+    local runs=$1 run
+    shift
+    for run in $runs; do
+        reached=$((reached + run))
+        "${orbpose[@]}" train --stage pose "$@" --data "$work/train15k" --data "$work/dark-train" \
+            --epochs "$reached" --lr "$settle_lr" --position-weight "$position_weight" \
+            --out "$work/pose.safetensors" --resume --keep-epochs
+    done
+}
+settle "$settle_runs" --fusion "$work/fusion.safetensors"
 
 # The float checkpoints ship beside the blobs (the float column of the
 # evaluation, and what the blobs were quantised from).
@@ -126,12 +133,7 @@ ckpt=weights/checkpoints
 # calibrated, on the same images.
 pose_fusion=(--fusion "$work/fusion.safetensors")
 if [ -n "${int8_fused_runs// /}" ]; then pose_fusion=(--fusion-blob weights/blobs/vipe-fusion.blob); fi
-for run in $int8_fused_runs; do
-    reached=$((reached + run))
-    "${orbpose[@]}" train --stage pose "${pose_fusion[@]}" --data "$work/train15k" \
-        --data "$work/dark-train" --epochs "$reached" --lr "$settle_lr" --position-weight "$position_weight" \
-        --out "$work/pose.safetensors" --resume --keep-epochs
-done
+settle "$int8_fused_runs" "${pose_fusion[@]}"
 # Then the mean of the last epochs' weights (stochastic weight averaging
 # over epochs at the low rate): epochs 27-30 averaged gave float E_pos
 # 59.8 mm against 66.2 mm for epoch 30 alone, E_ori 3.34 against 3.31°;
