@@ -14,9 +14,13 @@
 # orientation head for M = 5, 7, 11; all but the three single-branch
 # ConvBlocks for no-MSF), and is fine-tuned for the same EPOCHS on the
 # shipped training pairs at the shipped last learning rate. The fused row
-# is the shipped network fine-tuned the same way. Rows therefore say how
-# well each variant does given VIPE's trained weights, which favours the
-# variants closest to VIPE; INIT=none trains from scratch instead.
+# is the shipped network fine-tuned the same way, so that every row has
+# had the same training; the shipped network itself (the mean of four
+# epochs' weights, which one more epoch does not reproduce) is evaluated as
+# it ships, as a reference above the tables (variant `shipped`). Rows
+# therefore say how well each variant does given VIPE's trained weights,
+# which favours the variants closest to VIPE; INIT=none trains from
+# scratch instead.
 # The no-ECA fusion network is trained from scratch on the shipped fusion
 # budget (3 epochs, 384 pairs), which is small.
 #
@@ -44,7 +48,8 @@
 #   RENDER_COUNT  pairs to render per evaluation set (default: the split's
 #                 full size)
 #   VARIANTS      the variants to run, e.g. "full visible infrared"
-#                 (default: all eight; the others' cells stay empty)
+#                 (default: shipped and all eight; the others' cells stay
+#                 empty)
 #   ORBPOSE       an orbpose binary to run (default: build the release one)
 #
 # Resumable: trained checkpoints, blobs and reports already in WORK are kept
@@ -108,12 +113,32 @@ quantize_fusion fusion vipe-fusion
 quantize_fusion fusion-no-eca vipe-fusion-no-eca
 
 fusion_model() { if [ "$1" = fusion-no-eca ]; then echo vipe-fusion-no-eca; else echo vipe-fusion; fi; }
+# The files of a fusion network: FUSION-NET EXTENSION (int8.blob or
+# safetensors); `shipped` is the one in weights/.
+fusion_file() {
+    case "$1.$2" in
+    shipped.int8.blob) echo weights/blobs/vipe-fusion.blob ;;
+    shipped.safetensors) echo weights/checkpoints/vipe-fusion.safetensors ;;
+    *) echo "$work/nets/$1.$2" ;;
+    esac
+}
 
 init_args=()
 [ "$init" != none ] && init_args=(--init "$init" --init-model vipe-pose)
 # The float pose network a variant ships: the trained one, its heads
 # re-centred unless REFIT_PAIRS is 0.
-pose_checkpoint() { if [ "$refit_pairs" -gt 0 ]; then echo "$work/nets/$1.refit.safetensors"; else echo "$work/nets/$1.safetensors"; fi; }
+# The `shipped` variant is the pose network in weights/, evaluated as it
+# ships (no fine-tuning): the reference the fine-tuned rows are read against.
+pose_checkpoint() {
+    if [ "$1" = shipped ]; then
+        echo weights/checkpoints/vipe-pose.safetensors
+    elif [ "$refit_pairs" -gt 0 ]; then
+        echo "$work/nets/$1.refit.safetensors"
+    else
+        echo "$work/nets/$1.safetensors"
+    fi
+}
+pose_blob() { if [ "$1" = shipped ]; then echo weights/blobs/vipe-pose.blob; else echo "$work/nets/$1.int8.blob"; fi; }
 # Pose networks: VARIANT MODEL INPUT FUSION-NET; trained, re-centred and
 # quantised as the shipped network's last epochs were: a fused variant sees
 # the images its fusion network's int8 blob makes, as on board.
@@ -138,10 +163,10 @@ evaluate() {
         for precision in float int8; do
             local out="$reports/$variant.$set_name.$precision.json"
             [ -f "$out" ] && continue
-            local nets=(--pose-blob "$work/nets/$variant.int8.blob" --pose-checkpoint "$(pose_checkpoint "$variant")"
+            local nets=(--pose-blob "$(pose_blob "$variant")" --pose-checkpoint "$(pose_checkpoint "$variant")"
                 --pose-model "$model")
-            [ "$input" = fused ] && nets+=(--fusion-blob "$work/nets/$fusion.int8.blob"
-                --fusion-checkpoint "$work/nets/$fusion.safetensors" --fusion-model "$(fusion_model "$fusion")")
+            [ "$input" = fused ] && nets+=(--fusion-blob "$(fusion_file "$fusion" int8.blob)"
+                --fusion-checkpoint "$(fusion_file "$fusion" safetensors)" --fusion-model "$(fusion_model "$fusion")")
             "${orbpose[@]}" eval --data "$work/sets/$set_name" --limit "$eval_pairs" --precision "$precision" \
                 --input "$input" "${nets[@]}" --json >"$out.tmp"
             mv "$out.tmp" "$out"
@@ -150,13 +175,14 @@ evaluate() {
 }
 
 all_sets=(test dark-scene overexposure dark gaussian poisson)
-variants=${VARIANTS:-full visible infrared no-eca no-msf m5 m7 m11}
+variants=${VARIANTS:-shipped full visible infrared no-eca no-msf m5 m7 m11}
 while read -r variant model input fusion sets; do
     [[ " $variants " == *" $variant "* ]] || continue
-    pose_net "$variant" "$model" "$input" "$fusion"
+    [ "$variant" = shipped ] || pose_net "$variant" "$model" "$input" "$fusion"
     # shellcheck disable=SC2086
     evaluate "$variant" "$model" "$input" "$fusion" $sets
 done <<EOF
+shipped  vipe-pose        fused    shipped       ${all_sets[*]}
 full     vipe-pose        fused    fusion        ${all_sets[*]}
 visible  vipe-pose        visible  -             ${all_sets[*]}
 infrared vipe-pose        infrared -             test
@@ -170,7 +196,7 @@ EOF
 if [ "$init" = none ]; then
     protocol="every pose network trained from seeded weights"
 else
-    protocol="every pose network fine-tuned from $init (train --init: the layers it shares with vipe-pose)"
+    protocol="every pose network fine-tuned from $init (train --init: the layers it shares with vipe-pose), the fused row included, so that every row has had the same training; this favours the variants closest to VIPE"
 fi
 cat >"$reports/settings.json" <<EOF
 {"protocol": "$protocol",
