@@ -59,8 +59,8 @@ pub enum PnpError {
     /// A coordinate or a camera parameter is NaN or infinite, or a focal
     /// length is not positive.
     NonFinite,
-    /// The object points are all equal or on one line, or the solve was
-    /// singular.
+    /// The object points are all equal or on one line, the solve was
+    /// singular, or its pose does not fit `f32`.
     Degenerate,
     /// No RANSAC sample gathered [`MIN_POINTS`] inliers.
     NoConsensus,
@@ -157,9 +157,16 @@ impl Transform {
         self.r * p + self.t
     }
 
-    fn to_pose(self) -> RigidPose {
+    /// The pose in `f32`; [`PnpError::Degenerate`] if it does not fit
+    /// (a far-off solve overflows `f32` where `f64` held it).
+    fn to_pose(self) -> Result<RigidPose, PnpError> {
         let r = self.r.map(|v| v as f32).transpose().data.0;
-        RigidPose { rotation: r, translation: [self.t.x as f32, self.t.y as f32, self.t.z as f32] }
+        let pose = RigidPose { rotation: r, translation: [self.t.x as f32, self.t.y as f32, self.t.z as f32] };
+        if pose.rotation.iter().flatten().chain(&pose.translation).all(|v| v.is_finite()) {
+            Ok(pose)
+        } else {
+            Err(PnpError::Degenerate)
+        }
     }
 
     fn from_pose(p: &RigidPose) -> Self {
@@ -387,12 +394,12 @@ fn epnp_points<I: Iterator<Item = Point> + Clone>(k: &Intrinsics, points: I) -> 
 ///
 /// # Errors
 /// [`PnpError::TooFewPoints`], [`PnpError::NonFinite`] (points or camera),
-/// [`PnpError::Degenerate`] (equal or collinear object points, or no
-/// solution in front of the camera).
+/// [`PnpError::Degenerate`] (equal or collinear object points, no
+/// solution in front of the camera, or one that overflows `f32`).
 pub fn epnp(points: &[Correspondence], camera: &Camera) -> Result<RigidPose, PnpError> {
     check(points)?;
     let k = Intrinsics::new(camera)?;
-    epnp_points(&k, points.iter().map(point)).map(Transform::to_pose)
+    epnp_points(&k, points.iter().map(point))?.to_pose()
 }
 
 /// Gauss–Newton refinement of a pose over `points`: at most `iterations`
@@ -459,7 +466,8 @@ fn refine_points<I: Iterator<Item = Point> + Clone>(
 ///
 /// # Errors
 /// [`PnpError::TooFewPoints`], [`PnpError::NonFinite`] (points, camera or
-/// the start pose).
+/// the start pose), [`PnpError::Degenerate`] (a refined pose that
+/// overflows `f32`).
 pub fn refine(
     points: &[Correspondence],
     camera: &Camera,
@@ -473,7 +481,7 @@ pub fn refine(
     }
     let pose = refine_points(&k, points.iter().map(point), Transform::from_pose(start), iterations);
     let (cost, seen) = pose.cost(&k, points.iter().map(point));
-    Ok((pose.to_pose(), libm::sqrt(cost / seen.max(1) as f64) as f32))
+    Ok((pose.to_pose()?, libm::sqrt(cost / seen.max(1) as f64) as f32))
 }
 
 /// Settings of [`ransac`].
@@ -556,7 +564,8 @@ fn mark(k: &Intrinsics, points: &[Correspondence], pose: &Transform, threshold2:
 /// [`PnpError::TooFewPoints`], [`PnpError::NonFinite`],
 /// [`PnpError::BufferLength`], [`PnpError::BadConfig`] (sample outside
 /// 5..=8 or larger than the point count, threshold or confidence out of
-/// range), [`PnpError::NoConsensus`].
+/// range), [`PnpError::NoConsensus`], [`PnpError::Degenerate`] (a pose
+/// that overflows `f32`).
 pub fn ransac(
     points: &[Correspondence],
     camera: &Camera,
@@ -618,7 +627,7 @@ pub fn ransac(
     let consensus = || marked(points, inliers);
     let (cost, seen) = refined.cost(&k, consensus());
     Ok(PnpSolution {
-        pose: refined.to_pose(),
+        pose: refined.to_pose()?,
         inliers: count,
         rms_px: libm::sqrt(cost / seen.max(1) as f64) as f32,
         hypotheses: tried,

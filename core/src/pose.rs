@@ -119,11 +119,16 @@ impl From<Pose> for RigidPose {
 /// [`egocentric`] turns it back.
 #[must_use]
 pub fn ray_rotation(t: [f32; 3]) -> Mat3 {
-    let n = libm::sqrtf(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]);
-    if !(n.is_finite() && n > 0.0) {
+    // Scaled to its largest component first: the squares of a very small
+    // or very large `t` would underflow or overflow, and the direction lose
+    // its unit length (the fuzzer found a non-orthonormal `Q` that way).
+    let m = t.iter().fold(0.0f32, |m, &v| m.max(libm::fabsf(v)));
+    if !(m.is_finite() && m > 0.0) || t.iter().any(|v| v.is_nan()) {
         return RigidPose::IDENTITY.rotation;
     }
-    let d = [t[0] / n, t[1] / n, t[2] / n];
+    let u = [t[0] / m, t[1] / m, t[2] / m];
+    let n = libm::sqrtf(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+    let d = [u[0] / n, u[1] / n, u[2] / n];
     // Axis e_z × d = (−d_y, d_x, 0), |axis| = sin θ, cos θ = d_z.
     let (ax, ay) = (-d[1], d[0]);
     let s = libm::sqrtf(ax * ax + ay * ay);
@@ -257,6 +262,24 @@ mod tests {
         let q = ray_rotation([1.0, 0.0, 1.0]);
         assert!(q[1][1] > 0.999_999 && q[0][1].abs() < 1e-7 && q[2][1].abs() < 1e-7, "{q:?}");
         assert_eq!(ray_rotation([f32::NAN, 0.0, 1.0]), RigidPose::IDENTITY.rotation);
+        assert_eq!(ray_rotation([f32::INFINITY, 0.0, 1.0]), RigidPose::IDENTITY.rotation);
+        assert_eq!(ray_rotation([0.0; 3]), RigidPose::IDENTITY.rotation);
+        // Tiny and huge rays, whose squares underflow or overflow, still
+        // give a rotation taking the axis to them.
+        for t in [[1e-25f32, 1e-25, 1e-30], [3e-39, -1e-39, 2e-39], [1e25, -2e25, 3e20], [3e38, 3e38, 1.0]] {
+            let q = ray_rotation(t);
+            let qq = mat_mul(&transpose(&q), &q);
+            for (i, row) in qq.iter().enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    assert!((v - if i == j { 1.0 } else { 0.0 }).abs() < 1e-6, "{t:?}: QᵀQ {qq:?}");
+                }
+            }
+            let m = t.iter().fold(0.0f32, |m, &v| m.max(v.abs()));
+            let n = t.iter().map(|v| f64::from(v / m).powi(2)).sum::<f64>().sqrt();
+            for (row, &ti) in q.iter().zip(&t) {
+                assert!((f64::from(row[2]) - f64::from(ti / m) / n).abs() < 1e-6, "{q:?} {t:?}");
+            }
+        }
     }
 
     #[test]

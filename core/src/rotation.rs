@@ -18,14 +18,17 @@
 //! rotation head.
 //!
 //! Both run in `f32` on [`nalgebra`]'s fixed-size matrices: no heap, no
-//! `std`, every loop bounded (the SVD's iterations by [`MAX_ITERATIONS`]).
+//! `std`, every loop bounded (the SVD's sweeps by [`MAX_SWEEPS`]).
+//! Any finite matrix has a result, rank-deficient ones included (one of
+//! their nearest rotations).
 
 use nalgebra::{Matrix3, RealField, Vector3};
 
 use crate::pose::Mat3;
 
-/// Iteration limit of the SVD; a 3×3 `f32` matrix converges in a few dozen.
-pub const MAX_ITERATIONS: usize = 200;
+/// Sweeps of the Jacobi eigendecomposition behind the SVD; a 3×3 matrix
+/// converges to working precision in about five.
+pub const MAX_SWEEPS: usize = 16;
 
 /// Why a matrix could not be mapped to a rotation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,8 +37,6 @@ pub const MAX_ITERATIONS: usize = 200;
 pub enum RotationError {
     /// An entry is NaN or infinite.
     NonFinite,
-    /// The SVD did not converge within [`MAX_ITERATIONS`].
-    NoConvergence,
     /// The two columns Gram–Schmidt starts from are zero or parallel.
     Degenerate,
 }
@@ -44,7 +45,6 @@ impl core::fmt::Display for RotationError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(match self {
             Self::NonFinite => "a matrix entry is not finite",
-            Self::NoConvergence => "SVD did not converge",
             Self::Degenerate => "columns are zero or parallel",
         })
     }
@@ -76,37 +76,114 @@ pub fn from_nine(v: &[f32; 9]) -> Mat3 {
 /// then one of them, still a rotation.
 ///
 /// # Errors
-/// [`RotationError::NonFinite`] if an entry is NaN or infinite;
-/// [`RotationError::NoConvergence`] if the SVD does not converge.
+/// [`RotationError::NonFinite`] if an entry is NaN or infinite (the only
+/// failure: every finite matrix has a result).
 pub fn special_orthogonalize(m: &Mat3) -> Result<Mat3, RotationError> {
-    if !m.iter().flatten().all(|x| x.is_finite()) {
-        return Err(RotationError::NonFinite);
-    }
     nearest_rotation(&to_matrix(m)).map(|r| from_matrix(&r))
 }
 
 /// [`special_orthogonalize`] on a nalgebra matrix of any float type (the
-/// PnP solver's `f64` alignment uses it). `m` must be finite.
+/// PnP solver's `f64` alignment uses it).
+///
+/// Computed as nalgebra's own 3×3 SVD is (McAdams et al.: `V` from the
+/// symmetric eigenproblem of `MᵀM`, then the columns of `B = M·V`, which
+/// are `σᵢ·uᵢ`), but without a step that can fail: `V` by cyclic Jacobi
+/// rotations (`symmetric_eigen`: orthogonal after any number of sweeps),
+/// and `U` built from `B` as `u₁ = b₁/‖b₁‖`, `u₂` the unit part of `b₂`
+/// orthogonal to `u₁` (any unit vector orthogonal to `u₁` when there is
+/// none: rank one), `u₃ = u₁ × u₂`. The third column never needs `b₃`
+/// (which vanishes at rank two): with this right-handed `U`,
+/// `U·diag(1, 1, det V)·Vᵀ` equals `U_svd·diag(1, 1, det(U_svd·Vᵀ))·Vᵀ` for
+/// either sign of `U_svd`'s third column. (nalgebra's SVD and symmetric
+/// eigendecomposition both give NaN on some rank-deficient matrices, which
+/// the fuzzer found.)
 ///
 /// # Errors
-/// [`RotationError::NoConvergence`] if the SVD does not converge.
+/// [`RotationError::NonFinite`] if an entry is NaN or infinite.
 pub fn nearest_rotation<T: RealField + Copy>(m: &Matrix3<T>) -> Result<Matrix3<T>, RotationError> {
-    // Scale to unit size so that the SVD's absolute tolerance is relative.
+    if !m.iter().all(|x| x.is_finite()) {
+        return Err(RotationError::NonFinite);
+    }
+    // Scale to unit size so that the tolerances are relative; then σ₁ ≥ 1.
     let scale = m.amax();
     if scale == T::zero() {
         return Ok(Matrix3::identity());
     }
-    let svd =
-        (m / scale).try_svd(true, true, T::default_epsilon(), MAX_ITERATIONS).ok_or(RotationError::NoConvergence)?;
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
-        return Err(RotationError::NoConvergence);
-    };
-    // nalgebra does not sort the singular values: flip the direction of the
-    // smallest one.
-    let smallest = svd.singular_values.imin();
-    let flip = (u * v_t).determinant() < T::zero();
-    let d = Vector3::from_fn(|i, _| if flip && i == smallest { -T::one() } else { T::one() });
-    Ok(u * Matrix3::from_diagonal(&d) * v_t)
+    let a = m / scale;
+    let (values, vectors) = symmetric_eigen(&(a.transpose() * a));
+    // Right singular vectors by descending singular value.
+    let mut pairs = [
+        (values.x, vectors.column(0).into_owned()),
+        (values.y, vectors.column(1).into_owned()),
+        (values.z, vectors.column(2).into_owned()),
+    ];
+    pairs.sort_unstable_by(|p, q| q.0.partial_cmp(&p.0).unwrap_or(core::cmp::Ordering::Equal));
+    let [(_, v1), (_, v2), (_, v3)] = pairs;
+    let v = Matrix3::from_columns(&[v1, v2, v3]);
+    let b = a * v;
+    let tiny = T::default_epsilon() * nalgebra::convert(16.0);
+    // ‖b₁‖ = σ₁ ≥ max |aᵢⱼ| = 1, so this normalisation is always defined.
+    let u1 = b.column(0).normalize();
+    let b2 = b.column(1) - u1 * u1.dot(&b.column(1));
+    let u2 = b2.try_normalize(tiny).unwrap_or_else(|| {
+        // Rank one: any direction orthogonal to u₁, from the axis least
+        // aligned with it.
+        u1.cross(&Vector3::ith(u1.iamin(), T::one())).normalize()
+    });
+    let sign = if v.determinant() < T::zero() { -T::one() } else { T::one() };
+    Ok(Matrix3::from_columns(&[u1, u2, u1.cross(&u2) * sign]) * v.transpose())
+}
+
+/// The eigenvalues and eigenvectors (columns) of a symmetric 3×3 matrix
+/// by cyclic Jacobi rotations: at most [`MAX_SWEEPS`] sweeps of the three
+/// off-diagonal entries, each zeroed by one plane rotation (the rotation
+/// angle as Numerical Recipes' `jacobi` takes it, which neither overflows
+/// nor divides by zero). The vectors are a product of rotations, so
+/// orthonormal however far the sweeps got.
+fn symmetric_eigen<T: RealField + Copy>(s: &Matrix3<T>) -> (Vector3<T>, Matrix3<T>) {
+    // The diagonal, the upper triangle (the lower is its mirror) and the
+    // columns of V, as named values: every plane is a fixed set of them.
+    let (mut d1, mut d2, mut d3) = (s.m11, s.m22, s.m33);
+    let (mut e12, mut e13, mut e23) = (s.m12, s.m13, s.m23);
+    let (mut v1, mut v2, mut v3) = (Vector3::<T>::x(), Vector3::<T>::y(), Vector3::<T>::z());
+    let (zero, one, two) = (T::zero(), T::one(), nalgebra::convert::<f64, T>(2.0));
+    for _ in 0..MAX_SWEEPS {
+        let off = e12.abs() + e13.abs() + e23.abs();
+        if off <= T::default_epsilon() * (d1.abs() + d2.abs() + d3.abs()) {
+            break;
+        }
+        for plane in 0..3 {
+            // (a_pp, a_qq, a_pq, a_rp, a_rq, v_p, v_q) for the plane (p, q)
+            // and the third index r.
+            let (app, aqq, apq, arp, arq, vp, vq) = match plane {
+                0 => (&mut d1, &mut d2, &mut e12, &mut e13, &mut e23, &mut v1, &mut v2),
+                1 => (&mut d1, &mut d3, &mut e13, &mut e12, &mut e23, &mut v1, &mut v3),
+                _ => (&mut d2, &mut d3, &mut e23, &mut e12, &mut e13, &mut v2, &mut v3),
+            };
+            if *apq == zero {
+                continue;
+            }
+            // tan of the rotation angle, the smaller root of t² + 2θt − 1.
+            let theta = (*aqq - *app) / (two * *apq);
+            let t = if theta.abs() > nalgebra::convert(1e15) {
+                // θ² would lose everything (or overflow): t ≈ 1/(2θ).
+                one / (two * theta)
+            } else {
+                let t = one / (theta.abs() + (theta * theta + one).sqrt());
+                if theta < zero { -t } else { t }
+            };
+            let c = one / (t * t + one).sqrt();
+            let sn = t * c;
+            // A ← JᵀAJ for the rotation J in the plane, which zeroes a_pq;
+            // V ← VJ.
+            *app -= t * *apq;
+            *aqq += t * *apq;
+            *apq = zero;
+            (*arp, *arq) = (c * *arp - sn * *arq, sn * *arp + c * *arq);
+            (*vp, *vq) = (*vp * c - *vq * sn, *vp * sn + *vq * c);
+        }
+    }
+    (Vector3::new(d1, d2, d3), Matrix3::from_columns(&[v1, v2, v3]))
 }
 
 /// The 6D (Gram–Schmidt) rotation of `m`'s first two columns `a₁, a₂`:
@@ -138,8 +215,12 @@ pub fn orthonormality(r: &Mat3) -> (f32, f32) {
 /// `[0, π]`.
 #[must_use]
 pub fn angle_between(a: &Mat3, b: &Mat3) -> f32 {
+    // atan2 of the sine (half the skew part's norm) and the cosine: exact
+    // to rounding at every angle, where acos of the cosine alone loses
+    // everything below about 5e-4 rad in f32.
     let rel = to_matrix(a).transpose() * to_matrix(b);
-    libm::acosf(((rel.trace() - 1.0) / 2.0).clamp(-1.0, 1.0))
+    let skew = Vector3::new(rel.m32 - rel.m23, rel.m13 - rel.m31, rel.m21 - rel.m12);
+    libm::atan2f(0.5 * skew.norm(), 0.5 * (rel.trace() - 1.0))
 }
 
 #[cfg(test)]
@@ -182,6 +263,24 @@ mod tests {
             let (err, det) = orthonormality(&r);
             prop_assert!(err < 1e-5, "RᵀR − I = {err}");
             prop_assert!((det - 1.0).abs() < 1e-5, "det {det}");
+        }
+
+        #[test]
+        fn rank_one_and_two_matrices_map_into_so3(m in matrix(), n in matrix(), e in euler()) {
+            // Outer products of random vectors, and matrices through a
+            // rotation with a zero singular value, and the nearest-ness
+            // against a random rotation.
+            let (a, b, c, d) = (to_matrix(&m).column(0).into_owned(), to_matrix(&m).column(1).into_owned(),
+                to_matrix(&n).column(0).into_owned(), to_matrix(&n).column(1).into_owned());
+            let r = e.to_matrix();
+            let rank2 = to_matrix(&r) * Matrix3::from_diagonal(&Vector3::new(m[0][0], n[0][0], 0.0));
+            for k in [a * c.transpose(), a * c.transpose() + b * d.transpose(), rank2] {
+                let k = from_matrix(&k);
+                let out = special_orthogonalize(&k).unwrap();
+                let (err, det) = orthonormality(&out);
+                prop_assert!(err < 1e-5 && (det - 1.0).abs() < 1e-5, "{k:?}: {out:?}");
+                prop_assert!(frobenius(&out, &k) <= frobenius(&r, &k) + 1e-3);
+            }
         }
 
         #[test]
@@ -279,6 +378,31 @@ mod tests {
             let r = special_orthogonalize(&[[s, 0.0, 0.0], [0.0, s, 0.0], [0.0, 0.0, s]]).unwrap();
             let (err, det) = orthonormality(&r);
             assert!(err < 1e-5 && (det - 1.0).abs() < 1e-5, "{s}: {r:?}");
+        }
+    }
+
+    #[test]
+    fn rank_deficient_matrices_still_give_a_rotation() {
+        // The fuzzer's first find (fuzz/fuzz_targets/implicit.rs): a
+        // rank-one matrix of tiny entries gave NaN.
+        for m in [
+            [[6.162_976_6e-33, 0.0, 2.343_383_4e-38], [0.0; 3], [0.0; 3]],
+            [[1.0, 0.0, 3.8e-6], [0.0; 3], [0.0; 3]],
+            [[1.0, 0.0, 0.0], [0.0; 3], [0.0; 3]],
+            [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0; 3]],
+        ] {
+            let r = special_orthogonalize(&m).unwrap();
+            let (err, det) = orthonormality(&r);
+            assert!(err < 1e-5 && (det - 1.0).abs() < 1e-5, "{m:?}: {r:?}");
+        }
+    }
+
+    #[test]
+    fn small_angles_are_measured_exactly() {
+        for angle in [0.0f32, 1e-6, 1e-4, 0.01, 1.0, 3.0, core::f32::consts::PI] {
+            let r = Euler { rx: 0.0, ry: 0.0, rz: angle }.to_matrix();
+            let got = angle_between(&[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], &r);
+            assert!((got - angle).abs() <= 1e-6 * angle.max(1e-3), "{angle}: {got}");
         }
     }
 
