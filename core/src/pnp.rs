@@ -697,6 +697,35 @@ mod tests {
     }
 
     #[test]
+    fn a_pose_beyond_f32_is_an_error_not_infinity() {
+        // Points 1e37 m across seen from 1e40 m: the f64 solve is fine, its
+        // translation does not fit f32 (the implicit fuzz target's find).
+        let pts: Vec<Correspondence> = cloud(12, false, 3)
+            .iter()
+            .map(|o| {
+                let big = o.map(|v| f64::from(v) * 1e37);
+                let z = big[2] + 1e40;
+                let px = [
+                    CAMERA.fx as f64 * big[0] / z + CAMERA.cx as f64,
+                    CAMERA.fy as f64 * big[1] / z + CAMERA.cy as f64,
+                ];
+                Correspondence { object: big.map(|v| v as f32), pixel: px.map(|v| v as f32) }
+            })
+            .collect();
+        assert_eq!(epnp(&pts, &CAMERA), Err(PnpError::Degenerate));
+        let mut inliers = vec![false; pts.len()];
+        let config = RansacConfig { threshold_px: 1e3, ..RansacConfig::DEFAULT };
+        assert!(matches!(
+            ransac(&pts, &CAMERA, &config, &mut inliers),
+            Err(PnpError::Degenerate | PnpError::NoConsensus)
+        ));
+        let start = truth(0.0, 0.0, 0.0, [0.0, 0.0, 3e38]);
+        if let Ok((pose, _)) = refine(&pts, &CAMERA, &start, 10) {
+            assert!(pose.translation.iter().all(|v| v.is_finite()), "{pose:?}");
+        }
+    }
+
+    #[test]
     fn epnp_alone_is_exact_on_exact_data() {
         for (planar, seed) in [(false, 1), (true, 2)] {
             let pose = truth(0.4, -0.3, 2.0, [0.2, -0.1, 3.5]);
