@@ -89,15 +89,32 @@ for name in ["vipe-fusion", "test-net"]:
         c = bytearray(b); c[at] ^= 1 << (i % 8); (d / f"{name}-flip{i}.blob").write_bytes(c)
 PY
 
-fuzz_log=$(mktemp)
-for target in $(cargo +nightly fuzz list --fuzz-dir fuzz); do
-    if ! cargo +nightly fuzz run --fuzz-dir fuzz "$target" -- -max_total_time="$fuzz_seconds" >"$fuzz_log" 2>&1; then
-        tail -n 60 "$fuzz_log"
-        echo "fuzz target $target FAILED (reproducer under fuzz/artifacts/$target/)"
-        exit 1
-    fi
-    echo "fuzz $target: $(grep -E '^#[0-9]+[[:space:]]+DONE' "$fuzz_log" | tail -n 1)"
+# All targets built in one cargo call, then run as many at a time as there
+# are cores (each libFuzzer run is one thread).
+cargo +nightly fuzz build --fuzz-dir fuzz
+fuzz_logs=$(mktemp -d)
+fuzz_one() {
+    local rc=0
+    cargo +nightly fuzz run --fuzz-dir fuzz "$1" -- -max_total_time="$fuzz_seconds" >"$fuzz_logs/$1.log" 2>&1 || rc=$?
+    echo "$rc" >"$fuzz_logs/$1.rc"
+}
+fuzz_targets=$(cargo +nightly fuzz list --fuzz-dir fuzz)
+for target in $fuzz_targets; do
+    while [ "$(jobs -rp | wc -l)" -ge "$(nproc)" ]; do wait -n || true; done
+    fuzz_one "$target" &
 done
-rm -f "$fuzz_log"
+wait
+fuzz_failed=0
+for target in $fuzz_targets; do
+    if [ "$(cat "$fuzz_logs/$target.rc")" != 0 ]; then
+        tail -n 60 "$fuzz_logs/$target.log"
+        echo "fuzz target $target FAILED (reproducer under fuzz/artifacts/$target/)"
+        fuzz_failed=1
+    else
+        echo "fuzz $target: $(grep -E '^#[0-9]+[[:space:]]+DONE' "$fuzz_logs/$target.log" | tail -n 1)"
+    fi
+done
+rm -rf "$fuzz_logs"
+[ "$fuzz_failed" = 0 ] || exit 1
 
 step "all checks passed in $(($(date +%s) - started)) s"
