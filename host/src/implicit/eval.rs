@@ -225,8 +225,10 @@ pub fn evaluate_with(
 /// ADD(-S) per object and overall for one estimate (`pick`), as JSON;
 /// a failed estimate counts as wrong. Per object also the recall with each
 /// half of the estimate alone (its rotation with the true translation, the
-/// true rotation with its translation: which half fails the threshold) and
-/// its mean translation and depth errors.
+/// true rotation with its translation: which half fails the threshold), its
+/// mean and median translation and depth errors, and (for an object without
+/// a symmetry axis) the rotation errors' median, 90th percentile and the
+/// fractions over 5°, 15°, 45° and 135° (flips).
 fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult) -> Option<RigidPose>) -> Value {
     let mut per_object = Vec::new();
     let (mut correct, mut total) = (0.0, 0usize);
@@ -263,6 +265,28 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
                 sum * 1000.0 / poses.len() as f64
             })
         };
+        // The rotation errors' distribution: whether the misses are a
+        // spread or gross flips (meaningless about a symmetry axis).
+        let rotation_deg = (!model.symmetric && !poses.is_empty()).then(|| {
+            let mut deg: Vec<f64> = poses
+                .iter()
+                .map(|(e, t)| f64::from(orbpose_core::rotation::angle_between(&e.rotation, &t.rotation)).to_degrees())
+                .collect();
+            deg.sort_by(f64::total_cmp);
+            let over = |limit: f64| deg.iter().filter(|&&d| d > limit).count() as f64 / deg.len() as f64;
+            json!({
+                "median": quantile(&deg, 0.5), "p90": quantile(&deg, 0.9),
+                "over_5": over(5.0), "over_15": over(15.0), "over_45": over(45.0), "over_135": over(135.0),
+            })
+        });
+        let median_mm = |f: fn([f64; 3], [f64; 3]) -> f64| {
+            let mut v: Vec<f64> = poses
+                .iter()
+                .map(|(e, t)| 1000.0 * f(e.translation.map(f64::from), t.translation.map(f64::from)))
+                .collect();
+            v.sort_by(f64::total_cmp);
+            (!v.is_empty()).then(|| quantile(&v, 0.5))
+        };
         correct += recall * mine.len() as f64;
         total += mine.len();
         per_object.push(json!({
@@ -277,10 +301,23 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             "translation_only_recall": swapped(false),
             "mean_translation_error_mm": translation_mm(add::distance),
             "mean_depth_error_mm": translation_mm(|e, t| (e[2] - t[2]).abs()),
+            "median_translation_error_mm": median_mm(add::distance),
+            "median_depth_error_mm": median_mm(|e, t| (e[2] - t[2]).abs()),
+            "rotation_error_deg": rotation_deg,
             "diameter_mm": 1000.0 * f64::from(model.diameter_m),
         }));
     }
     json!({ "recall": if total > 0 { correct / total as f64 } else { 0.0 }, "instances": total, "per_object": per_object })
+}
+
+/// The `q` quantile of sorted values, by linear interpolation between the
+/// nearest ranks; 0 for none.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let Some(last) = sorted.len().checked_sub(1) else { return 0.0 };
+    let at = q.clamp(0.0, 1.0) * last as f64;
+    let (lo, frac) = (at.floor() as usize, at - at.floor());
+    let (a, b) = (sorted[lo], sorted[(lo + 1).min(last)]);
+    a + (b - a) * frac
 }
 
 /// The report of [`evaluate`]'s results: the network's pose and EPnP's,
@@ -364,6 +401,15 @@ mod tests {
     /// The decode, the correspondences, EPnP and the scoring agree with the
     /// renderer: perfect outputs score ADD(-S) 100 % both ways.
     #[test]
+    fn quantiles_interpolate_between_ranks() {
+        assert_eq!(quantile(&[], 0.5), 0.0);
+        assert_eq!(quantile(&[7.0], 0.9), 7.0);
+        assert!((quantile(&[1.0, 2.0, 3.0, 4.0], 0.5) - 2.5).abs() < 1e-12);
+        assert!((quantile(&[1.0, 2.0, 3.0, 4.0], 0.9) - 3.7).abs() < 1e-12);
+        assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0], 1.0), 4.0);
+    }
+
+    #[test]
     fn perfect_outputs_score_every_instance_correct() {
         let (set, images) = rendered_set();
         let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| Ok(oracle(set, i, s))).unwrap();
@@ -409,8 +455,35 @@ mod tests {
         assert_eq!(halves(&r, "rotation_only_recall"), 1.0, "{r:#}");
         assert!(halves(&r, "translation_only_recall") < 0.5, "{r:#}");
         assert!(halves(&r, "mean_depth_error_mm") > 100.0, "{r:#}");
+        assert!(halves(&r, "median_depth_error_mm") > 100.0, "{r:#}");
         let perfect = report(set, &results, "oracle");
         assert!(halves(&perfect, "mean_translation_error_mm") < 1.0, "{perfect:#}");
+        assert!(halves(&perfect, "median_translation_error_mm") < 1.0, "{perfect:#}");
+        // The rotation errors' distribution: none for the perfect outputs,
+        // every one a flip for the flipped (negated first two rows: a half
+        // turn), only where there is no symmetry axis.
+        let rotation = |r: &Value, key: &str| -> Vec<Option<f64>> {
+            r["network"]["per_object"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|o| o["rotation_error_deg"][key].as_f64())
+                .collect()
+        };
+        let symmetric: Vec<bool> =
+            perfect["network"]["per_object"].as_array().unwrap().iter().map(|o| o["symmetric"] == true).collect();
+        assert!(symmetric.iter().any(|&s| !s), "{perfect:#}");
+        for (k, &sym) in symmetric.iter().enumerate() {
+            if sym {
+                assert_eq!(rotation(&perfect, "median")[k], None);
+                continue;
+            }
+            assert!(rotation(&perfect, "median")[k].unwrap() < 0.1, "{perfect:#}");
+            assert_eq!(rotation(&perfect, "over_5")[k], Some(0.0), "{perfect:#}");
+            let flipped = report(set, &flipped, "flipped");
+            assert_eq!(rotation(&flipped, "over_135")[k], Some(1.0), "{flipped:#}");
+            assert!(rotation(&flipped, "median")[k].unwrap() > 179.0, "{flipped:#}");
+        }
     }
 
     /// The detection report and the box matching agree with the truth:
