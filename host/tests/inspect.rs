@@ -314,3 +314,53 @@ fn refit_heads_writes_a_checkpoint_centred_on_its_pairs() {
     assert!(err.contains("refit-missing"), "{err}");
     assert!(!out.exists(), "a refused refit wrote {}", out.display());
 }
+
+#[test]
+fn a_blob_manifest_and_a_training_record_never_overwrite_each_other() {
+    let d = dir().join("collide");
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let p = |name: &str| d.join(name).to_str().unwrap().to_owned();
+    // A checkpoint's training record where quantize would put its manifest.
+    let record = r#"{"stage": "pose", "epochs": 1, "losses": [27.5]}"#;
+    std::fs::write(d.join("pose.json"), record).unwrap();
+    let _ = std::fs::remove_file(d.join("pose.blob"));
+    let (ok, _, err) = orbpose(&["quantize", "--model", "test-net", "--init-seed", "7", "--out", &p("pose.blob")]);
+    assert!(!ok && err.trim().lines().count() == 1 && err.contains("training record"), "{err}");
+    assert_eq!(std::fs::read_to_string(d.join("pose.json")).unwrap(), record);
+    assert!(!d.join("pose.blob").exists());
+    // A blob's manifest where train, average or refit-heads would put a
+    // checkpoint's record: refused before any training or loading.
+    let (ok, _, err) = orbpose(&["quantize", "--model", "test-net", "--init-seed", "7", "--out", &p("net.blob")]);
+    assert!(ok, "{err}");
+    let manifest = std::fs::read_to_string(d.join("net.json")).unwrap();
+    let samples = samples();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/checkpoints/vipe-pose.safetensors");
+    let shipped = shipped.to_str().unwrap();
+    let attempts: [Vec<String>; 3] = [
+        [
+            "train",
+            "--stage",
+            "fusion",
+            "--data",
+            samples.to_str().unwrap(),
+            "--epochs",
+            "1",
+            "--out",
+            &p("net.safetensors"),
+        ]
+        .map(String::from)
+        .to_vec(),
+        ["average", shipped, shipped, "--out", &p("net.safetensors")].map(String::from).to_vec(),
+        ["refit-heads", "--data", samples.to_str().unwrap(), "--checkpoint", shipped, "--out", &p("net.safetensors")]
+            .map(String::from)
+            .to_vec(),
+    ];
+    for args in attempts {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (ok, _, err) = orbpose(&args);
+        assert!(!ok && err.trim().lines().count() == 1 && err.contains("blob's manifest"), "{args:?}: {err}");
+        assert_eq!(std::fs::read_to_string(d.join("net.json")).unwrap(), manifest);
+        assert!(!d.join("net.safetensors").exists(), "{args:?}");
+    }
+}

@@ -98,6 +98,10 @@ fn implicit_crops(arch: &Arch, dir: &Path, n: usize, input: Input, fusion: Optio
 
 /// Runs `orbpose quantize`.
 pub fn run(a: &QuantizeArgs) -> Result<(), String> {
+    let manifest_path = a.out.with_extension("json");
+    // Checked before anything is written (the checkpoint's record is what
+    // `--resume` and `refit-heads` read).
+    super::refuse_to_overwrite(&manifest_path, "losses", "a checkpoint's training record")?;
     let arch = inspect::arch_by_name(&a.model)
         .ok_or_else(|| format!("unknown model `{}` (known: {})", a.model, inspect::MODEL_NAMES.join(", ")))?;
     let images = a.images.unwrap_or(if a.checkpoint.is_some() { 64 } else { 8 });
@@ -133,7 +137,6 @@ pub fn run(a: &QuantizeArgs) -> Result<(), String> {
         }
         (None, None) => return Err("give --checkpoint or --init-seed".into()),
     };
-    let manifest_path = a.out.with_extension("json");
     let settings = serde_json::json!({ "source": source, "calibration_images": images, "percentile": a.percentile });
     let manifest = inspect::manifest(&blob, &a.out, &std::env::args().collect::<Vec<_>>().join(" "), settings);
     std::fs::write(&a.out, &blob)

@@ -90,6 +90,7 @@ pub struct AverageArgs {
 /// Runs `orbpose average`: the mean of the checkpoints, with a sidecar that
 /// names them and copies the last one's training record.
 pub fn average(a: &AverageArgs) -> Result<(), String> {
+    refuse_blob_manifest(&a.out)?;
     train::average(&a.checkpoints, &a.out)?;
     write_sidecar(a.checkpoints.last().map(PathBuf::as_path), &a.out, |sidecar| {
         sidecar["averaged_from"] =
@@ -129,6 +130,7 @@ pub struct RefitHeadsArgs {
 /// Runs `orbpose refit-heads`: a trained pose network's XY and Z heads
 /// re-centred on `--pairs` training pairs ([`train::head`]).
 pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
+    refuse_blob_manifest(&a.out)?;
     let name = a.model.as_deref().unwrap_or("vipe-pose");
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
     let total = Dataset::count_all(&a.data)?;
@@ -165,6 +167,12 @@ pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
         a.out.display()
     );
     Ok(())
+}
+
+/// `Err` if the checkpoint `out`'s sidecar would overwrite a blob's
+/// manifest.
+fn refuse_blob_manifest(out: &std::path::Path) -> Result<(), String> {
+    super::refuse_to_overwrite(&train::sidecar_path(out), "sha256", "a blob's manifest")
 }
 
 fn command_line() -> String {
@@ -211,6 +219,8 @@ fn loss_weights(text: &str) -> Result<crate::implicit::train::LossWeights, Strin
 
 /// Runs `orbpose train`.
 pub fn run(a: &TrainArgs) -> Result<(), String> {
+    // Before hours of training, not after the first epoch.
+    refuse_blob_manifest(&a.out)?;
     let fusion_stage = match a.stage.as_str() {
         "fusion" => true,
         "pose" => false,
