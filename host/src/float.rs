@@ -277,6 +277,70 @@ impl FloatNet {
     /// One forward pass on `input` (NCHW); `train` selects batch statistics
     /// (and updates the running ones) in the batch norms.
     pub fn forward(&self, input: &Tensor, train: bool) -> Result<Activations> {
+        self.forward_recording(input, train, None)
+    }
+
+    /// Sets every batch norm's running mean and variance to the mean and
+    /// (population) variance of its input over all of `batches` (NCHW
+    /// network inputs), the network run as in training, on batch
+    /// statistics: "precise BN" (Wu & Johnson, "Rethinking 'Batch' in
+    /// BatchNorm", 2021). Training's running averages (momentum 0.1) weigh
+    /// mostly the last few dozen batches, 8 pairs each here; when those
+    /// happen to be unlike the rest (a run of dark-scene pairs seen by the
+    /// visible-only network) the network is wrong at inference though right
+    /// in training. Returns the pairs averaged over; the weights are not
+    /// changed.
+    ///
+    /// # Errors
+    /// A forward pass fails, or `varmap` lacks a batch norm's statistics.
+    pub fn precise_batch_norm(
+        &self,
+        varmap: &VarMap,
+        batches: impl IntoIterator<Item = Result<Tensor>>,
+    ) -> Result<usize> {
+        // Per layer: sum and sum of squares per channel (f64), and the count.
+        let mut moments: Vec<Option<(Tensor, Tensor, usize)>> = vec![None; self.layers.len()];
+        let mut pairs = 0;
+        for x in batches {
+            let x = x?;
+            pairs += x.dim(0)?;
+            let mut inputs = Vec::new();
+            self.forward_recording(&x, true, Some(&mut inputs))?;
+            for (i, y) in inputs {
+                let (n, c, h, w) = y.dims4()?;
+                let y = y.to_dtype(DType::F64)?.permute((1, 0, 2, 3))?.reshape((c, n * h * w))?;
+                let (sum, squares) = (y.sum(1)?, y.sqr()?.sum(1)?);
+                moments[i] = Some(match moments[i].take() {
+                    None => (sum, squares, n * h * w),
+                    Some((s, q, k)) => ((s + sum)?, (q + squares)?, k + n * h * w),
+                });
+            }
+        }
+        if pairs == 0 {
+            candle_core::bail!("no pairs to measure the batch norms on");
+        }
+        let vars = varmap.data().lock().map_err(|_| candle_core::Error::Msg("var map poisoned".into()))?;
+        for (i, m) in moments.into_iter().enumerate() {
+            let Some((sum, squares, count)) = m else { continue };
+            let mean = (sum / count as f64)?;
+            let var = ((squares / count as f64)? - mean.sqr()?)?.relu()?;
+            for (name, value) in [("running_mean", mean), ("running_var", var)] {
+                let key = format!("l{i}.bn.{name}");
+                let slot = vars.get(&key).ok_or_else(|| candle_core::Error::Msg(format!("no variable `{key}`")))?;
+                slot.set(&value.to_dtype(slot.dtype())?)?;
+            }
+        }
+        Ok(pairs)
+    }
+
+    /// [`Self::forward`], pushing each batch norm's input (layer, tensor)
+    /// to `record` when given.
+    fn forward_recording(
+        &self,
+        input: &Tensor,
+        train: bool,
+        mut record: Option<&mut Vec<(usize, Tensor)>>,
+    ) -> Result<Activations> {
         let mut tensors: Vec<Option<Tensor>> = vec![None; self.arch.tensor_count()];
         tensors[0] = Some(input.clone());
         let mut internals = vec![Vec::new(); self.layers.len()];
@@ -295,6 +359,9 @@ impl FloatNet {
                         bias,
                     )?;
                     if let Some(bn) = bn {
+                        if let Some(r) = record.as_deref_mut() {
+                            r.push((i, y.clone()));
+                        }
                         y = bn.forward_t(&y, train)?;
                     }
                     relu_if(y, fused)?
@@ -302,6 +369,9 @@ impl FloatNet {
                 (Op::TransposeConv2d { stride, fused, .. }, FloatLayer::TransposeConv { weight, bias, bn }) => {
                     let mut y = add_channel_bias(&conv::conv_transpose2d(&x, weight, usize::from(stride))?, bias)?;
                     if let Some(bn) = bn {
+                        if let Some(r) = record.as_deref_mut() {
+                            r.push((i, y.clone()));
+                        }
                         y = bn.forward_t(&y, train)?;
                     }
                     relu_if(y, fused)?
@@ -393,5 +463,82 @@ impl Module for FloatNet {
         let acts = FloatNet::forward(self, xs, false)?;
         let t = self.arch.outputs().first().copied().unwrap_or(0);
         Ok(acts.tensors[usize::from(t)].clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn noise(shape: (usize, usize, usize, usize), seed: &mut u64) -> Tensor {
+        let n = shape.0 * shape.1 * shape.2 * shape.3;
+        let v: Vec<f32> = (0..n)
+            .map(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((*seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+            })
+            .collect();
+        Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
+    }
+
+    fn outputs(arch: &Arch, acts: &Activations) -> Vec<f32> {
+        arch.outputs()
+            .iter()
+            .flat_map(|&t| acts.tensors[usize::from(t)].flatten_all().unwrap().to_vec1::<f32>().unwrap())
+            .collect()
+    }
+
+    /// Measured on one batch, the running statistics are that batch's, so
+    /// inference on it equals training on it; from statistics far off, it
+    /// did not. Over two batches the first batch norm's mean is the pooled
+    /// mean of its input.
+    #[test]
+    fn precise_batch_norm_makes_inference_equal_training_on_its_batch() {
+        let arch = crate::inspect::arch_by_name("vipe-pose").unwrap();
+        let varmap = VarMap::new();
+        let net = FloatNet::new(arch, &varmap, 5, &Device::Cpu).unwrap();
+        let s = arch.shape(arch.input());
+        let mut seed = 11;
+        let (a, b) = (noise((4, s.c, s.h, s.w), &mut seed), noise((2, s.c, s.h, s.w), &mut seed));
+        for (name, var) in varmap.data().lock().unwrap().iter() {
+            let fill = if name.ends_with("running_mean") {
+                3.0
+            } else if name.ends_with("running_var") {
+                0.01
+            } else {
+                continue;
+            };
+            var.set(&var.as_tensor().ones_like().unwrap().affine(fill, 0.0).unwrap()).unwrap();
+        }
+        let far =
+            |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| (p - q).abs() / q.abs().max(1.0)).fold(0.0, f32::max);
+        let stale = outputs(arch, &net.forward(&a, false).unwrap());
+        assert_eq!(net.precise_batch_norm(&varmap, [Ok(a.clone())]).unwrap(), 4);
+        let inferred = outputs(arch, &net.forward(&a, false).unwrap());
+        let trained = outputs(arch, &net.forward(&a, true).unwrap());
+        assert!(far(&inferred, &trained) < 1e-3, "{}", far(&inferred, &trained));
+        assert!(far(&stale, &trained) > 0.1, "{}", far(&stale, &trained));
+
+        assert_eq!(net.precise_batch_norm(&varmap, [Ok(a.clone()), Ok(b.clone())]).unwrap(), 6);
+        let first = (0..arch.layers().len())
+            .find(|&i| varmap.data().lock().unwrap().contains_key(&format!("l{i}.bn.running_mean")))
+            .unwrap();
+        let mut inputs = Vec::new();
+        net.forward_recording(&Tensor::cat(&[&a, &b], 0).unwrap(), true, Some(&mut inputs)).unwrap();
+        let (_, y) = inputs.iter().find(|(i, _)| *i == first).unwrap();
+        let want = y
+            .mean_keepdim(0)
+            .unwrap()
+            .mean_keepdim(2)
+            .unwrap()
+            .mean_keepdim(3)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let got =
+            varmap.data().lock().unwrap()[&format!("l{first}.bn.running_mean")].as_tensor().to_vec1::<f32>().unwrap();
+        assert!(far(&got, &want) < 1e-5, "{got:?} vs {want:?}");
     }
 }

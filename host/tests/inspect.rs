@@ -262,8 +262,8 @@ fn refit_heads_writes_a_checkpoint_centred_on_its_pairs() {
     let shipped = root.join("weights/checkpoints/vipe-pose.safetensors");
     let fusion = root.join("weights/blobs/vipe-fusion.blob");
     let s = samples();
-    let refit = |from: &Path, out: &Path| -> Result<serde_json::Value, String> {
-        let (ok, _, err) = orbpose(&[
+    let refit_with = |from: &Path, out: &Path, extra: &[&str]| -> Result<serde_json::Value, String> {
+        let mut args = vec![
             "refit-heads",
             "--checkpoint",
             from.to_str().unwrap(),
@@ -275,13 +275,16 @@ fn refit_heads_writes_a_checkpoint_centred_on_its_pairs() {
             "16",
             "--out",
             out.to_str().unwrap(),
-        ]);
+        ];
+        args.extend(extra);
+        let (ok, _, err) = orbpose(&args);
         if !ok {
             return Err(err);
         }
         let text = std::fs::read_to_string(out.with_extension("json")).expect("refit sidecar");
         Ok(serde_json::from_str(&text).expect("sidecar JSON"))
     };
+    let refit = |from: &Path, out: &Path| refit_with(from, out, &[]);
     let axes = |v: &serde_json::Value| -> Vec<f64> {
         v.as_array().expect("three axes").iter().map(|a| a.as_f64().expect("metres")).collect()
     };
@@ -306,6 +309,23 @@ fn refit_heads_writes_a_checkpoint_centred_on_its_pairs() {
     let second = refit(&once, &dir().join("refit-twice.safetensors")).expect("refit the refitted checkpoint");
     let left = axes(&second["refit_heads"]["mean_error_m"]["before"]);
     assert!(left.iter().all(|m| m.abs() < 1e-4), "the written checkpoint's heads are not centred: {left:?}");
+
+    // With --precise-bn the batch norms are measured on the same pairs
+    // first and the heads centred on the result: refitting that again
+    // finds no bias, and the statistics are no longer the shipped ones.
+    let bn = dir().join("refit-bn.safetensors");
+    let measured = refit_with(&shipped, &bn, &["--precise-bn"]).expect("refit with precise BN");
+    assert_eq!(measured["refit_heads"]["precise_bn_pairs"], 16);
+    assert!(first["refit_heads"]["precise_bn_pairs"].is_null());
+    let again = refit(&bn, &dir().join("refit-bn-twice.safetensors")).expect("refit the precise-BN checkpoint");
+    let left = axes(&again["refit_heads"]["mean_error_m"]["before"]);
+    assert!(left.iter().all(|m| m.abs() < 1e-4), "heads not centred after the batch norms changed: {left:?}");
+    let stats = |p: &Path| {
+        let t = candle_core::safetensors::load(p, &candle_core::Device::Cpu).expect("checkpoint");
+        t["l0.bn.running_mean"].to_vec1::<f32>().expect("l0 statistics")
+    };
+    assert_ne!(stats(&bn), stats(&shipped));
+    assert_eq!(stats(&once), stats(&shipped));
 
     let missing = dir().join("refit-missing.safetensors");
     let out = dir().join("refit-never.safetensors");

@@ -122,6 +122,11 @@ pub struct RefitHeadsArgs {
     /// Seed of the draw.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// First set every batch norm's statistics to their mean over the same
+    /// pairs (precise BN: training's running averages weigh only its last
+    /// few dozen batches), then re-centre the heads on the result.
+    #[arg(long)]
+    pub precise_bn: bool,
     /// The checkpoint to write (sidecar `.json` beside it).
     #[arg(long)]
     pub out: PathBuf,
@@ -139,17 +144,30 @@ pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
     let inputs = a.pose_input.input.images(&data, a.pose_input.fuser()?.as_ref())?;
     let (h, w) = (data.height, data.width);
     let started = std::time::Instant::now();
-    let batches = inputs.chunks(32).zip(data.samples.chunks(32)).map(|(chunk, samples)| {
-        let x = train::centred(&chunk.concat(), chunk.len(), h, w, 3, &candle_core::Device::Cpu)?;
-        Ok((x, samples.iter().map(train::position_targets).collect()))
-    });
-    let r = train::head::refit(arch, &a.checkpoint, batches, &a.out)?;
+    let batches = || {
+        inputs.chunks(32).zip(data.samples.chunks(32)).map(|(chunk, samples)| {
+            let x = train::centred(&chunk.concat(), chunk.len(), h, w, 3, &candle_core::Device::Cpu)?;
+            Ok((x, samples.iter().map(train::position_targets).collect()))
+        })
+    };
+    let (r, precise_bn_pairs) = if a.precise_bn {
+        let (net, varmap) = crate::float::FloatNet::load(arch, &a.checkpoint, &candle_core::Device::Cpu)
+            .map_err(|e| format!("cannot load {}: {e}", a.checkpoint.display()))?;
+        let inputs = batches().map(|b: Result<(candle_core::Tensor, Vec<[f32; 3]>), String>| {
+            b.map(|(x, _)| x).map_err(candle_core::Error::Msg)
+        });
+        let n = net.precise_batch_norm(&varmap, inputs).map_err(|e| format!("precise BN: {e}"))?;
+        (train::head::refit_net(arch, &net, &varmap, batches(), &a.out)?, Some(n))
+    } else {
+        (train::head::refit(arch, &a.checkpoint, batches(), &a.out)?, None)
+    };
     write_sidecar(Some(&a.checkpoint), &a.out, |sidecar| {
         sidecar["refit_heads"] = serde_json::json!({
             "from": a.checkpoint.display().to_string(),
             "data": a.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>(),
             "pairs": r.pairs,
             "seed": a.seed,
+            "precise_bn_pairs": precise_bn_pairs,
             "mean_error_m": {"before": r.bias[0], "after": r.bias[1]},
             "rms_m": {"before": r.rms[0], "after": r.rms[1]},
             "command": command_line(),
@@ -157,7 +175,8 @@ pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
     })?;
     let mm = |v: [f64; 3]| v.map(|m| format!("{:.1}", m * 1000.0)).join(" ");
     println!(
-        "{name}: XY and Z heads re-centred on {} training pairs ({:.0} s); mean error x y z {} -> {} mm, rms {} -> {} mm; wrote {}",
+        "{name}: {}XY and Z heads re-centred on {} training pairs ({:.0} s); mean error x y z {} -> {} mm, rms {} -> {} mm; wrote {}",
+        if precise_bn_pairs.is_some() { "batch norms measured and " } else { "" },
         r.pairs,
         started.elapsed().as_secs_f64(),
         mm(r.bias[0]),

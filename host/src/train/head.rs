@@ -19,6 +19,7 @@
 use std::path::Path;
 
 use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
 use orbpose_core::model::vipe::{XY_OUTPUT, Z_OUTPUT};
 use orbpose_core::model::{Arch, Fused, Op};
 
@@ -63,9 +64,26 @@ pub fn refit(
     batches: impl IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
     out: &Path,
 ) -> Result<HeadReport> {
+    let _ = (head(arch, XY_OUTPUT)?, head(arch, Z_OUTPUT)?);
+    let (net, varmap) = c(FloatNet::load(arch, checkpoint, &Device::Cpu))?;
+    refit_net(arch, &net, &varmap, batches, out)
+}
+
+/// [`refit`] on a network already loaded (`net` and its `varmap`, which
+/// the new biases are written into), e.g. one whose batch norms
+/// [`FloatNet::precise_batch_norm`] has just measured.
+///
+/// # Errors
+/// As [`refit`].
+pub fn refit_net(
+    arch: &Arch,
+    net: &FloatNet,
+    varmap: &VarMap,
+    batches: impl IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
+    out: &Path,
+) -> Result<HeadReport> {
     let device = Device::Cpu;
     let (xy, z) = (head(arch, XY_OUTPUT)?, head(arch, Z_OUTPUT)?);
-    let (net, varmap) = c(FloatNet::load(arch, checkpoint, &device))?;
     let mut errors: Vec<[f64; 3]> = Vec::new();
     for batch in batches {
         let (x, truth) = batch?;
@@ -109,7 +127,7 @@ pub fn refit(
         c(slot.set(&c(Tensor::from_vec(new, old.len(), &device))?))?;
     }
     drop(vars);
-    c(net.save(&varmap, out))?;
+    c(net.save(varmap, out))?;
     Ok(HeadReport { pairs: n, bias: [bias, [0.0; 3]], rms: [rms, rms_after] })
 }
 
@@ -117,7 +135,6 @@ pub fn refit(
 mod tests {
     use super::*;
     use crate::inspect::arch_by_name;
-    use candle_nn::VarMap;
 
     fn noise(len: usize, seed: &mut u64) -> Vec<f32> {
         (0..len)
