@@ -38,9 +38,13 @@
 #                 (default 100, as shipped; the paper's loss is 1)
 #   CALIBRATION_IMAGES  pairs that calibrate and bias-correct each pose
 #                 network's quantisation (default 256, as shipped)
-#   REFIT_PAIRS   training pairs each pose network's XY and Z heads are
-#                 re-centred on after training (`orbpose refit-heads`, as
-#                 the shipped network was; default 4096; 0: none)
+#   REFIT_PAIRS   training pairs each pose network's batch norms are
+#                 measured on (precise BN) and its XY and Z heads then
+#                 re-centred on after training (`orbpose refit-heads
+#                 --precise-bn`; default 4096; 0: neither). One epoch ends
+#                 on running statistics of its last few dozen batches: the
+#                 visible-only variant's made it 28.9 deg wrong on its own
+#                 training pairs until they were measured (4.6 deg).
 #   FUSION_EPOCHS fusion epochs of the no-ECA fusion net (default 3, as shipped)
 #   FUSION_PAIRS  its training pairs (default 384, as shipped)
 #   EVAL_PAIRS    pairs of each evaluation set (default: all of it, 730;
@@ -125,8 +129,8 @@ fusion_file() {
 
 init_args=()
 [ "$init" != none ] && init_args=(--init "$init" --init-model vipe-pose)
-# The float pose network a variant ships: the trained one, its heads
-# re-centred unless REFIT_PAIRS is 0.
+# The float pose network a variant ships: the trained one, its batch
+# norms measured and heads re-centred unless REFIT_PAIRS is 0.
 # The `shipped` variant is the pose network in weights/, evaluated as it
 # ships (no fine-tuning): the reference the fine-tuned rows are read against.
 pose_checkpoint() {
@@ -150,7 +154,7 @@ pose_net() {
         "${limit_args[@]}" --epochs "$epochs" --lr "$lr" --position-weight "$position_weight" "${init_args[@]}" \
         --out "$work/nets/$1.safetensors" --resume
     [ -f "$ck" ] || "${orbpose[@]}" refit-heads --model "$2" --input "$3" "${fusion_args[@]}" "${training[@]}" \
-        --pairs "$refit_pairs" --checkpoint "$work/nets/$1.safetensors" --out "$ck"
+        --pairs "$refit_pairs" --precise-bn --checkpoint "$work/nets/$1.safetensors" --out "$ck"
     [ -f "$work/nets/$1.int8.blob" ] || "${orbpose[@]}" quantize --model "$2" --input "$3" "${fusion_args[@]}" \
         --checkpoint "$ck" --calibration "$train_work/train15k" \
         --images "$calibration_images" --bias-correction --out "$work/nets/$1.int8.blob"
@@ -202,6 +206,7 @@ cat >"$reports/settings.json" <<EOF
 {"protocol": "$protocol",
  "pose_epochs": $epochs, "pose_training_pairs": "${PAIRS:-all}", "pose_training_sets": "train15k (seed 1) + dark-train (seed 5)",
  "pose_lr": "$lr", "position_weight": $position_weight, "refit_pairs": $refit_pairs,
+ "precise_bn": $([ "$refit_pairs" -gt 0 ] && echo true || echo false),
  "calibration_images": $calibration_images,
  "fusion_epochs": $fusion_epochs, "fusion_training_pairs": $fusion_pairs, "eval_pairs_per_set": $eval_pairs,
  "test_split_seed": 2, "variants": "$variants", "commit": "$(git rev-parse --short HEAD)"}

@@ -308,7 +308,8 @@ impl FloatNet {
             self.forward_recording(&x, true, Some(&mut inputs))?;
             for (i, y) in inputs {
                 let (n, c, h, w) = y.dims4()?;
-                let y = y.to_dtype(DType::F64)?.permute((1, 0, 2, 3))?.reshape((c, n * h * w))?;
+                // Detached: the sums must not keep every batch's graph alive.
+                let y = y.detach().to_dtype(DType::F64)?.permute((1, 0, 2, 3))?.reshape((c, n * h * w))?;
                 let (sum, squares) = (y.sum(1)?, y.sqr()?.sum(1)?);
                 moments[i] = Some(match moments[i].take() {
                     None => (sum, squares, n * h * w),
