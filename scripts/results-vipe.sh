@@ -44,7 +44,8 @@
 #                 --precise-bn`; default 4096; 0: neither). One epoch ends
 #                 on running statistics of its last few dozen batches: the
 #                 visible-only variant's made it 28.9 deg wrong on its own
-#                 training pairs until they were measured (4.6 deg).
+#                 training pairs; measured, it does 5.12 deg on the test
+#                 split.
 #   FUSION_EPOCHS fusion epochs of the no-ECA fusion net (default 3, as shipped)
 #   FUSION_PAIRS  its training pairs (default 384, as shipped)
 #   EVAL_PAIRS    pairs of each evaluation set (default: all of it, 730;
