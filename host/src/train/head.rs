@@ -64,6 +64,8 @@ pub fn refit(
     batches: impl IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
     out: &Path,
 ) -> Result<HeadReport> {
+    // A description without the two heads is refused before the
+    // checkpoint is read (whatever network it holds).
     let _ = (head(arch, XY_OUTPUT)?, head(arch, Z_OUTPUT)?);
     let (net, varmap) = c(FloatNet::load(arch, checkpoint, &Device::Cpu))?;
     refit_net(arch, &net, &varmap, batches, out)
