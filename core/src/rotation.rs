@@ -122,7 +122,8 @@ pub fn nearest_rotation<T: RealField + Copy>(m: &Matrix3<T>) -> Result<Matrix3<T
     let v = Matrix3::from_columns(&[v1, v2, v3]);
     let b = a * v;
     let tiny = T::default_epsilon() * nalgebra::convert(16.0);
-    // ‖b₁‖ = σ₁ ≥ max |aᵢⱼ| = 1, so this normalisation is always defined.
+    // ‖bᵢ‖² is the i-th diagonal value, and they sum to ‖A‖²_F ≥ 1
+    // (max |aᵢⱼ| = 1): ‖b₁‖ ≥ 1/√3, so this normalisation is defined.
     let u1 = b.column(0).normalize();
     let b2 = b.column(1) - u1 * u1.dot(&b.column(1));
     let u2 = b2.try_normalize(tiny).unwrap_or_else(|| {
