@@ -258,13 +258,6 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
                 .collect();
             recall_of(add::score(&model.points, model.symmetric, &mixed))
         };
-        let translation_mm = |f: fn([f64; 3], [f64; 3]) -> f64| {
-            (!poses.is_empty()).then(|| {
-                let sum: f64 =
-                    poses.iter().map(|(e, t)| f(e.translation.map(f64::from), t.translation.map(f64::from))).sum();
-                sum * 1000.0 / poses.len() as f64
-            })
-        };
         // The rotation errors' distribution: whether the misses are a
         // spread or gross flips (meaningless about a symmetry axis).
         let rotation_deg = (!model.symmetric && !poses.is_empty()).then(|| {
@@ -279,14 +272,18 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
                 "over_5": over(5.0), "over_15": over(15.0), "over_45": over(45.0), "over_135": over(135.0),
             })
         });
-        let median_mm = |f: fn([f64; 3], [f64; 3]) -> f64| {
+        // A translation error per pose (mm), sorted; its mean and median.
+        let errors_mm = |f: fn([f64; 3], [f64; 3]) -> f64| {
             let mut v: Vec<f64> = poses
                 .iter()
                 .map(|(e, t)| 1000.0 * f(e.translation.map(f64::from), t.translation.map(f64::from)))
                 .collect();
             v.sort_by(f64::total_cmp);
-            (!v.is_empty()).then(|| quantile(&v, 0.5))
+            v
         };
+        let (translation, depth) = (errors_mm(add::distance), errors_mm(|e, t| (e[2] - t[2]).abs()));
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        let median = |v: &[f64]| (!v.is_empty()).then(|| quantile(v, 0.5));
         correct += recall * mine.len() as f64;
         total += mine.len();
         per_object.push(json!({
@@ -299,10 +296,10 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             "mean_error_mm": s.map(|s| 1000.0 * s.mean_error),
             "rotation_only_recall": swapped(true),
             "translation_only_recall": swapped(false),
-            "mean_translation_error_mm": translation_mm(add::distance),
-            "mean_depth_error_mm": translation_mm(|e, t| (e[2] - t[2]).abs()),
-            "median_translation_error_mm": median_mm(add::distance),
-            "median_depth_error_mm": median_mm(|e, t| (e[2] - t[2]).abs()),
+            "mean_translation_error_mm": mean(&translation),
+            "mean_depth_error_mm": mean(&depth),
+            "median_translation_error_mm": median(&translation),
+            "median_depth_error_mm": median(&depth),
             "rotation_error_deg": rotation_deg,
             "diameter_mm": 1000.0 * f64::from(model.diameter_m),
         }));
