@@ -16,6 +16,7 @@ use orbpose_core::kernels::reference::implicit::{encoding_len, query_axis};
 use orbpose_core::model::blob::{self, EntrySpec, ModelError};
 use orbpose_core::model::{Arch, Op, TensorId, TensorQuant, implicit_frequency};
 use orbpose_core::quant::{Requant, quantize_multiplier};
+use rayon::prelude::*;
 
 use crate::float::{Activations, FloatLayer, FloatNet};
 
@@ -467,7 +468,8 @@ pub fn export_bias_corrected(
     let reference = net.forward(&x, false)?;
     let inputs: Vec<Vec<i8>> = pixels.chunks_exact(item).map(crate::parity::images_to_int8).collect();
     let mut shifts: Vec<Vec<f32>> = vec![Vec::new(); arch.layer_count()];
-    let mut arena = vec![0i8; Plan::new(arch).arena_len()];
+    let arena_len = Plan::new(arch).arena_len();
+    let mut arena = vec![0i8; arena_len];
     for (i, l) in arch.layers().iter().enumerate() {
         let relu = match l.op {
             Op::Conv2d { fused, .. } | Op::TransposeConv2d { fused, .. } | Op::FullyConnected { fused } => {
@@ -481,14 +483,26 @@ pub fn export_bias_corrected(
         let channels = arch.shape(l.output).c;
         let (mut sum, mut count) = (vec![0f64; channels], vec![0u64; channels]);
         let float = &reference.tensors[usize::from(l.output)];
-        for (k, input) in inputs.iter().enumerate() {
-            model.input_mut(&mut arena)?.copy_from_slice(input);
-            let mut out = Vec::new();
-            model.run_observed(&mut arena, |j, o| {
-                if j == i {
-                    out = o.to_vec();
-                }
-            })?;
+        // The int8 outputs on every input, one arena per worker; summed
+        // below in the inputs' order, so the shifts do not depend on the
+        // number of cores.
+        let outputs: Vec<Vec<i8>> = inputs
+            .par_iter()
+            .map_init(
+                || vec![0i8; arena_len],
+                |arena, input| -> Result<Vec<i8>> {
+                    model.input_mut(arena)?.copy_from_slice(input);
+                    let mut out = Vec::new();
+                    model.run_observed(arena, |j, o| {
+                        if j == i {
+                            out = o.to_vec();
+                        }
+                    })?;
+                    Ok(out)
+                },
+            )
+            .collect::<Result<_>>()?;
+        for (k, out) in outputs.iter().enumerate() {
             let f = crate::parity::nhwc_item(float, k)?;
             for (e, (&q, &f)) in out.iter().zip(&f).enumerate() {
                 if relu && (i32::from(q) <= quant.zero_point || f <= 0.0) {
