@@ -201,7 +201,7 @@ EOF
 if [ "$init" = none ]; then
     protocol="every pose network trained from seeded weights"
 else
-    protocol="every pose network fine-tuned from $init (train --init: the layers it shares with vipe-pose), the fused row included, so that every row has had the same training; this favours the variants closest to VIPE"
+    protocol="every pose network fine-tuned from $init (train --init: the layers it shares with vipe-pose), the fused row included, so that every row has had the same training; this favours the variants closest to VIPE. The layers a variant does not share start from seeded weights and get only that fine-tuning ($epochs epoch(s) at lr $lr): the three single-branch ConvBlocks of no-MSF and the orientation head of M = 5, 7, 11, whose rows therefore say how far that budget takes a new layer, not what the variant reaches trained in full; the no-ECA row reads a fusion network trained from scratch on the shipped fusion budget"
 fi
 cat >"$reports/settings.json" <<EOF
 {"protocol": "$protocol",
