@@ -164,12 +164,38 @@ pub fn ssim(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
     (num / den)?.mean_all()
 }
 
-/// The epochs a run has behind it: their mean losses, and the warm start
-/// the first of them began from (JSON null if none), which every later
-/// sidecar keeps.
+/// The epochs a run has behind it: their mean losses, the warm start the
+/// first of them began from (JSON null if none), which every later sidecar
+/// keeps, and the commands that trained them ([`Run`]s, oldest first).
 pub(crate) struct History {
     pub(crate) losses: Vec<f64>,
     init: serde_json::Value,
+    runs: Vec<Run>,
+}
+
+/// One command's share of a checkpoint's epochs: `first..=last` (1-based).
+/// A sidecar written before runs were recorded gives its last command with
+/// `first` unknown (`None`).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Run {
+    first: Option<usize>,
+    last: usize,
+    command: String,
+}
+
+impl Run {
+    fn to_json(&self) -> serde_json::Value {
+        json!({ "first_epoch": self.first, "last_epoch": self.last, "command": self.command })
+    }
+
+    fn from_json(v: &serde_json::Value) -> Option<Self> {
+        let first = match &v["first_epoch"] {
+            serde_json::Value::Null => None,
+            n => Some(usize::try_from(n.as_u64()?).ok()?),
+        };
+        let last = usize::try_from(v["last_epoch"].as_u64()?).ok()?;
+        Some(Self { first, last, command: v["command"].as_str()?.to_owned() })
+    }
 }
 
 /// The JSON sidecar beside a checkpoint.
@@ -189,7 +215,22 @@ fn read_sidecar(checkpoint: &Path) -> Result<History> {
         .as_array()
         .and_then(|l| l.iter().map(serde_json::Value::as_f64).collect::<Option<Vec<f64>>>())
         .ok_or_else(|| format!("cannot resume: {} has no list of losses", path.display()))?;
-    Ok(History { losses, init: v["init"].clone() })
+    let runs = match (&v["runs"], v["command"].as_str()) {
+        (serde_json::Value::Null, Some(command)) if !losses.is_empty() => {
+            vec![Run { first: None, last: losses.len(), command: command.to_owned() }]
+        }
+        (serde_json::Value::Null, _) => Vec::new(),
+        (runs, _) => runs
+            .as_array()
+            .and_then(|r| r.iter().map(Run::from_json).collect::<Option<Vec<Run>>>())
+            .ok_or_else(|| format!("cannot resume: {}: `runs` is not a list of runs", path.display()))?,
+    };
+    Ok(History { losses, init: v["init"].clone(), runs })
+}
+
+/// This process's command line, as the sidecar records it.
+fn command_line() -> String {
+    std::env::args().collect::<Vec<_>>().join(" ")
 }
 
 fn write_sidecar(opts: &TrainOptions, stage: &str, history: &History, extra: serde_json::Value) -> Result<()> {
@@ -204,7 +245,8 @@ fn write_sidecar(opts: &TrainOptions, stage: &str, history: &History, extra: ser
         "decay_every": opts.decay_every,
         "seed": opts.seed,
         "position_weight": opts.position_weight,
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "command": command_line(),
+        "runs": history.runs.iter().map(Run::to_json).collect::<Vec<_>>(),
         "extra": extra,
     });
     std::fs::write(sidecar_path(&opts.checkpoint), format!("{v:#}\n")).map_err(|e| e.to_string())
@@ -219,7 +261,7 @@ pub(crate) fn start(arch: &Arch, opts: &TrainOptions, device: &Device) -> Result
     }
     let varmap = VarMap::new();
     let net = c(FloatNet::new(arch, &varmap, opts.seed, device))?;
-    let mut history = History { losses: Vec::new(), init: serde_json::Value::Null };
+    let mut history = History { losses: Vec::new(), init: serde_json::Value::Null, runs: Vec::new() };
     if let Some(warm) = &opts.init {
         let transfer = init::warm_start(&varmap, arch, warm, device)?;
         if opts.progress {
@@ -267,6 +309,7 @@ pub(crate) fn run_epochs(
     let started = Instant::now();
     let params = ParamsAdamW { lr: opts.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 };
     let mut optimizer = c(AdamW::new(varmap.all_vars(), params))?;
+    let first_epoch = history.losses.len() + 1;
     for epoch in history.losses.len()..opts.epochs {
         let lr = opts.lr * opts.decay.powi((epoch / opts.decay_every.max(1)) as i32);
         optimizer.set_learning_rate(lr);
@@ -291,6 +334,10 @@ pub(crate) fn run_epochs(
         pb.finish_and_clear();
         let mean = total / batches.len().max(1) as f64;
         history.losses.push(mean);
+        match history.runs.last_mut() {
+            Some(run) if run.first == Some(first_epoch) => run.last = epoch + 1,
+            _ => history.runs.push(Run { first: Some(first_epoch), last: epoch + 1, command: command_line() }),
+        }
         c(net.save(varmap, &opts.checkpoint))?;
         write_sidecar(opts, stage, &history, json!({ "lr": lr }))?;
         if opts.keep_epochs {
@@ -468,11 +515,21 @@ mod tests {
             init: None,
         };
         let init = json!({ "checkpoint": "shipped.safetensors", "model": "vipe-pose", "fresh_layers": [32] });
-        write_sidecar(&opts, "pose", &History { losses: vec![3.5, 2.25], init: init.clone() }, json!({})).unwrap();
+        let runs = vec![
+            Run { first: None, last: 1, command: "orbpose train --epochs 1".into() },
+            Run { first: Some(2), last: 2, command: "orbpose train --epochs 2 --resume".into() },
+        ];
+        let history = History { losses: vec![3.5, 2.25], init: init.clone(), runs: runs.clone() };
+        write_sidecar(&opts, "pose", &history, json!({})).unwrap();
         let read = read_sidecar(&checkpoint).unwrap();
-        assert_eq!((read.losses, read.init), (vec![3.5, 2.25], init));
+        assert_eq!((read.losses, read.init, read.runs), (vec![3.5, 2.25], init, runs));
+        // A sidecar from before runs were recorded: its command, first epoch
+        // unknown.
+        std::fs::write(sidecar_path(&checkpoint), r#"{"losses": [1.0, 0.5], "command": "orbpose train"}"#).unwrap();
+        let old = Run { first: None, last: 2, command: "orbpose train".into() };
+        assert_eq!(read_sidecar(&checkpoint).unwrap().runs, vec![old]);
         // An unreadable or incomplete sidecar, or none: an error naming it.
-        for text in ["{ not json", r#"{"losses": [1.0, "x"]}"#, "{}"] {
+        for text in ["{ not json", r#"{"losses": [1.0, "x"]}"#, "{}", r#"{"losses": [], "runs": 3}"#] {
             std::fs::write(sidecar_path(&checkpoint), text).unwrap();
             assert!(read_sidecar(&checkpoint).err().unwrap().contains("pose.json"), "{text}");
         }
