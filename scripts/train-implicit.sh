@@ -11,6 +11,12 @@
 #                    shipped weights)
 #   SETTLE_LR        their base rate (default 2.5e-4: the schedule's x0.8
 #                    every 7 epochs makes it 2e-4 from epoch 8)
+#   REFINE_EPOCHS    further pose epochs at SETTLE_LR with REFINE_WEIGHTS
+#                    (default 16: the shipped weights are the mean of the
+#                    last AVERAGE of them)
+#   REFINE_WEIGHTS   their loss weights, segmentation,implicit,keypoints,pose
+#                    (default 1,1,0.05,0.05: L_i at 1, see README)
+#   AVERAGE          epochs averaged into the shipped checkpoint (default 4)
 #   DETECT_EPOCHS    detector epochs at 1e-3 (default 15: the shipped
 #                    weights)
 #
@@ -27,6 +33,9 @@ scenes=${SCENES:-3000}
 pose_epochs=${POSE_EPOCHS:-8}
 settle_epochs=${SETTLE_EPOCHS:-3}
 settle_lr=${SETTLE_LR:-2.5e-4}
+refine_epochs=${REFINE_EPOCHS:-16}
+refine_weights=${REFINE_WEIGHTS:-1,1,0.05,0.05}
+average=${AVERAGE:-4}
 detect_epochs=${DETECT_EPOCHS:-15}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
 ckpt=weights/checkpoints
@@ -50,15 +59,26 @@ gt=(--regions 16 --downscale 4 --quiet)
     --out "$work/pose.safetensors" --resume
 "${orbpose[@]}" train --stage implicit-pose --data "$work/train" "${fusion[@]}" \
     --epochs $((pose_epochs + settle_epochs)) --lr "$settle_lr" --out "$work/pose.safetensors" --resume
+# Then L_i at weight 1: from epoch 11, one epoch each way, it gave float
+# single-object ADD 53.0 % against 47.0 % and an XYZ map 129 mm off against
+# 143 mm. The pose still wanders from epoch to epoch (46 % to 60 %), so the
+# shipped checkpoint is the mean of the last epochs' weights.
+last=$((pose_epochs + settle_epochs + refine_epochs))
+"${orbpose[@]}" train --stage implicit-pose --data "$work/train" "${fusion[@]}" \
+    --epochs "$last" --lr "$settle_lr" --loss-weights "$refine_weights" \
+    --out "$work/pose.safetensors" --resume --keep-epochs
+kept=()
+for e in $(seq $((last - average + 1)) "$last"); do kept+=("$(printf '%s/pose.e%02d.safetensors' "$work" "$e")"); done
+"${orbpose[@]}" average --out "$work/pose-mean.safetensors" "${kept[@]}"
 "${orbpose[@]}" train --stage implicit-detect --data "$work/train" "${fusion[@]}" --epochs "$detect_epochs" \
     --out "$work/detect.safetensors" --resume
 
 # The float checkpoints ship beside the blobs, with their sidecars (options,
 # per-epoch losses, last command).
-for net in pose detect; do
-    cp "$work/$net.safetensors" "$ckpt/implicit-$net.safetensors"
-    cp "$work/$net.json" "$ckpt/implicit-$net.json"
-done
+cp "$work/pose-mean.safetensors" "$ckpt/implicit-pose.safetensors"
+cp "$work/pose-mean.json" "$ckpt/implicit-pose.json"
+cp "$work/detect.safetensors" "$ckpt/implicit-detect.safetensors"
+cp "$work/detect.json" "$ckpt/implicit-detect.json"
 for net in pose detect; do
     "${orbpose[@]}" quantize --model "implicit-$net" --checkpoint "$ckpt/implicit-$net.safetensors" \
         --calibration "$work/train" "${fusion[@]}" --out "weights/blobs/implicit-$net.blob"
