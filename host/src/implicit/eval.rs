@@ -395,8 +395,6 @@ mod tests {
         }
     }
 
-    /// The decode, the correspondences, EPnP and the scoring agree with the
-    /// renderer: perfect outputs score ADD(-S) 100 % both ways.
     #[test]
     fn quantiles_interpolate_between_ranks() {
         assert_eq!(quantile(&[], 0.5), 0.0);
@@ -406,6 +404,8 @@ mod tests {
         assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0], 1.0), 4.0);
     }
 
+    /// The decode, the correspondences, EPnP and the scoring agree with the
+    /// renderer: perfect outputs score ADD(-S) 100 % both ways.
     #[test]
     fn perfect_outputs_score_every_instance_correct() {
         let (set, images) = rendered_set();
