@@ -309,7 +309,9 @@ pub(crate) fn run_epochs(
     let started = Instant::now();
     let params = ParamsAdamW { lr: opts.lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 };
     let mut optimizer = c(AdamW::new(varmap.all_vars(), params))?;
-    let first_epoch = history.losses.len() + 1;
+    // This command's epochs; written with the first one it finishes.
+    let first = history.losses.len() + 1;
+    history.runs.push(Run { first: Some(first), last: first - 1, command: command_line() });
     for epoch in history.losses.len()..opts.epochs {
         let lr = opts.lr * opts.decay.powi((epoch / opts.decay_every.max(1)) as i32);
         optimizer.set_learning_rate(lr);
@@ -334,9 +336,8 @@ pub(crate) fn run_epochs(
         pb.finish_and_clear();
         let mean = total / batches.len().max(1) as f64;
         history.losses.push(mean);
-        match history.runs.last_mut() {
-            Some(run) if run.first == Some(first_epoch) => run.last = epoch + 1,
-            _ => history.runs.push(Run { first: Some(first_epoch), last: epoch + 1, command: command_line() }),
+        if let Some(run) = history.runs.last_mut() {
+            run.last = epoch + 1;
         }
         c(net.save(varmap, &opts.checkpoint))?;
         write_sidecar(opts, stage, &history, json!({ "lr": lr }))?;
