@@ -19,7 +19,7 @@ use orbpose_core::roi::Roi;
 use serde_json::{Value, json};
 
 use super::data::{GtSet, RoiSample, ZOOM_SCALE, roi_sample};
-use super::train::{PoseOutputs, canonical_rotation, float_outputs, roi_input, trainable};
+use super::train::{PoseOutputs, canonical_rotation, float_outputs, prepare, roi_input, trainable};
 use crate::eval::add::{self, AddScore};
 use crate::float::FloatNet;
 use crate::parity::{self, AlignedBlob};
@@ -80,32 +80,59 @@ pub struct InstanceResult {
     /// Intersection over union of the marked cells and the instance's.
     pub mask_iou: f64,
     /// Mean distance of the XYZ estimate from the truth on the instance's
-    /// cells, metres (not canonicalised: large for the symmetric object).
+    /// cells, metres (for the symmetric object, from the canonical truth
+    /// the network is trained to give).
     pub xyz_error_m: f64,
+    /// The XYZ estimate's spread over the truth's on the instance's cells
+    /// (root-mean-square distance from the centroid, each): 1 for a map of
+    /// the right size; a network that hedges towards the object's mean
+    /// gives less, and EPnP on such a map puts the object too near.
+    pub xyz_spread_ratio: f64,
     /// Whether it had a box to crop (always, with the ground-truth boxes; a
     /// detector may miss it, and then nothing else here is measured).
     pub detected: bool,
 }
 
-/// Mask IoU and mean XYZ error (metres) of `out` against `sample`.
-fn map_errors(out: &PoseOutputs, sample: &RoiSample, half_extent: [f32; 3]) -> (f64, f64) {
-    let (mut inter, mut union, mut err, mut on) = (0usize, 0usize, 0f64, 0usize);
+/// How the maps of one crop compare with its targets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct MapErrors {
+    mask_iou: f64,
+    xyz_error_m: f64,
+    xyz_spread_ratio: f64,
+}
+
+/// Mask IoU, mean XYZ error (metres) and XYZ spread ratio of `out`
+/// against `sample`, the XYZ figures on the sample's object cells.
+fn map_errors(out: &PoseOutputs, sample: &RoiSample, half_extent: [f32; 3]) -> MapErrors {
+    let (mut inter, mut union, mut err) = (0usize, 0usize, 0f64);
+    let (mut predicted, mut truth) = (Vec::new(), Vec::new());
     for (k, &t) in sample.mask.iter().enumerate() {
         let (p, t) = (out.mask.get(k).is_some_and(|&m| m > 0.0), t > 0.5);
         inter += usize::from(p && t);
         union += usize::from(p || t);
         if t {
-            let d: f64 = (0..3)
-                .map(|a| {
-                    let e = out.xyz.get(3 * k + a).copied().unwrap_or(0.0) - sample.xyz[k][a];
-                    f64::from(e * half_extent[a]).powi(2)
-                })
-                .sum();
-            err += d.sqrt();
-            on += 1;
+            let metres = |v: [f32; 3]| [0, 1, 2].map(|a| f64::from(v[a] * half_extent[a]));
+            let q = metres([0, 1, 2].map(|a| out.xyz.get(3 * k + a).copied().unwrap_or(0.0)));
+            let g = metres(sample.xyz[k]);
+            err += (0..3).map(|a| (q[a] - g[a]).powi(2)).sum::<f64>().sqrt();
+            predicted.push(q);
+            truth.push(g);
         }
     }
-    (if union > 0 { inter as f64 / union as f64 } else { 1.0 }, if on > 0 { err / on as f64 } else { 0.0 })
+    let on = truth.len();
+    let spread = spread(&truth);
+    MapErrors {
+        mask_iou: if union > 0 { inter as f64 / union as f64 } else { 1.0 },
+        xyz_error_m: if on > 0 { err / on as f64 } else { 0.0 },
+        xyz_spread_ratio: if spread > 0.0 { self::spread(&predicted) / spread } else { 1.0 },
+    }
+}
+
+/// Root-mean-square distance of `points` from their centroid (0 for none).
+fn spread(points: &[[f64; 3]]) -> f64 {
+    let n = points.len().max(1) as f64;
+    let c = [0, 1, 2].map(|a| points.iter().map(|p| p[a]).sum::<f64>() / n);
+    (points.iter().map(|p| (0..3).map(|a| (p[a] - c[a]).powi(2)).sum::<f64>()).sum::<f64>() / n).sqrt()
 }
 
 /// The correspondences of one crop ([`implicit::correspondences`], the
@@ -193,6 +220,7 @@ pub fn evaluate_with(
                 correspondences: 0,
                 mask_iou: 0.0,
                 xyz_error_m: 0.0,
+                xyz_spread_ratio: 0.0,
                 detected: false,
             });
             continue;
@@ -207,15 +235,17 @@ pub fn evaluate_with(
         // own resolution.
         let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
         let epnp = pnp::ransac(&points, &camera, &config, &mut inliers).ok().map(|s| s.pose);
-        let (mask_iou, xyz_error_m) = map_errors(&out, &sample, model.half_extent);
+        // The XYZ targets as trained: canonical for the symmetric object.
+        let maps = map_errors(&out, &prepare(set, inst, sample).sample, model.half_extent);
         results.push(InstanceResult {
             instance: i,
             truth,
             network,
             epnp,
             correspondences: points.len(),
-            mask_iou,
-            xyz_error_m,
+            mask_iou: maps.mask_iou,
+            xyz_error_m: maps.xyz_error_m,
+            xyz_spread_ratio: maps.xyz_spread_ratio,
             detected: true,
         });
     }
@@ -342,7 +372,28 @@ pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value
         "mean_correspondences": mean(|r| r.correspondences as f64),
         "mean_mask_iou": mean(|r| r.mask_iou),
         "mean_xyz_error_mm": mean(|r| 1000.0 * r.xyz_error_m),
+        "maps_per_object": maps_per_object(set, &detected),
     })
+}
+
+/// Per object, the mean mask IoU, XYZ error and XYZ spread ratio of the
+/// instances cropped.
+fn maps_per_object(set: &GtSet, detected: &[&InstanceResult]) -> Value {
+    let objects = set.objects.iter().enumerate().filter_map(|(k, model)| {
+        let mine: Vec<&&InstanceResult> = detected.iter().filter(|r| set.instances[r.instance].object == k).collect();
+        let n = mine.len();
+        let mean = |f: fn(&InstanceResult) -> f64| mine.iter().map(|r| f(r)).sum::<f64>() / n as f64;
+        (n > 0).then(|| {
+            json!({
+                "object": model.name,
+                "instances": n,
+                "mean_mask_iou": mean(|r| r.mask_iou),
+                "mean_xyz_error_mm": mean(|r| 1000.0 * r.xyz_error_m),
+                "mean_xyz_spread_ratio": mean(|r| r.xyz_spread_ratio),
+            })
+        })
+    });
+    Value::Array(objects.collect())
 }
 
 #[cfg(test)]
@@ -376,12 +427,14 @@ mod tests {
         (set, images)
     }
 
-    /// What a perfect network would output: the targets themselves, and
-    /// the true allocentric rotation and SITE.
+    /// What a perfect network would output: the targets as trained
+    /// (canonical for the symmetric object), and the allocentric rotation
+    /// and SITE of that truth.
     fn oracle(set: &GtSet, i: usize, sample: &RoiSample) -> PoseOutputs {
         let inst = &set.instances[i];
         let camera = core_camera(set);
-        let allo = allocentric(&inst.rotation, inst.translation);
+        let trained = prepare(set, inst, sample.clone());
+        let allo = allocentric(&trained.rotation, inst.translation);
         let s = site(inst.translation, &sample.roi, &camera, set.objects[inst.object].diameter_m).expect("in front");
         let mut rt = [0f32; 12];
         for (slot, v) in rt.iter_mut().zip(allo.iter().flatten().chain(&s)) {
@@ -390,8 +443,29 @@ mod tests {
         PoseOutputs {
             mask: sample.mask.iter().map(|&m| if m > 0.5 { 10.0 } else { -10.0 }).collect(),
             srm: Vec::new(),
-            xyz: sample.xyz.iter().flat_map(|v| v.iter().copied()).collect(),
+            xyz: trained.sample.xyz.iter().flat_map(|v| v.iter().copied()).collect(),
             rt,
+        }
+    }
+
+    /// A map at half the object's size: the spread ratio says so, per
+    /// object, and the XYZ error is no longer zero.
+    #[test]
+    fn a_shrunk_map_has_half_the_spread() {
+        let (set, images) = rendered_set();
+        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| {
+            let mut o = oracle(set, i, s);
+            o.xyz.iter_mut().for_each(|v| *v *= 0.5);
+            Ok(o)
+        })
+        .unwrap();
+        let r = report(set, &results, "shrunk");
+        let objects = r["maps_per_object"].as_array().unwrap();
+        assert!(objects.len() >= 2, "{r:#}");
+        for o in objects {
+            let ratio = o["mean_xyz_spread_ratio"].as_f64().unwrap();
+            assert!((ratio - 0.5).abs() < 1e-6, "{o}");
+            assert!(o["mean_xyz_error_mm"].as_f64().unwrap() > 10.0, "{o}");
         }
     }
 
@@ -415,6 +489,10 @@ mod tests {
         assert_eq!(r["network"]["recall"].as_f64(), Some(1.0), "{r:#}");
         assert_eq!(r["mean_mask_iou"].as_f64(), Some(1.0));
         assert!(r["mean_xyz_error_mm"].as_f64().unwrap() < 1e-3, "{r:#}");
+        for o in r["maps_per_object"].as_array().unwrap() {
+            let ratio = o["mean_xyz_spread_ratio"].as_f64().unwrap();
+            assert!((ratio - 1.0).abs() < 1e-6, "{o}");
+        }
         // The targets are the pixels containing the cell centres, up to half
         // a pixel off the cell centre EPnP pairs them with: on the thin panel
         // (20 mm) seen small, that is enough to miss one of three by its

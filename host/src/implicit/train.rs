@@ -127,13 +127,17 @@ pub fn canonical_rotation(rotation: &Mat3, translation: [f32; 3]) -> Mat3 {
 /// One instance's truth as trained: rotation and translation (egocentric,
 /// canonical for symmetric objects), and its sample with targets rotated
 /// to match.
-struct Prepared {
-    rotation: Mat3,
-    translation: [f32; 3],
-    sample: RoiSample,
+pub(crate) struct Prepared {
+    pub(crate) rotation: Mat3,
+    pub(crate) translation: [f32; 3],
+    pub(crate) sample: RoiSample,
 }
 
-fn prepare(set: &GtSet, inst: &Instance, sample: RoiSample) -> Prepared {
+/// The truth and targets of `inst` as trained (and as the evaluation
+/// scores the maps): unchanged for an object without a symmetry axis;
+/// for a symmetric one the rotation made canonical and the XYZ and region
+/// targets rotated with it.
+pub(crate) fn prepare(set: &GtSet, inst: &Instance, sample: RoiSample) -> Prepared {
     let model = &set.objects[inst.object];
     if !model.symmetric {
         return Prepared { rotation: inst.rotation, translation: inst.translation, sample };
