@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 use crate::parity::AlignedBlob;
 
 /// Host names of the known descriptions, in [`model::KNOWN`] order.
-pub const MODEL_NAMES: [&str; 13] = [
+pub const MODEL_NAMES: [&str; 14] = [
     "vipe-fusion",
     "vipe-fusion-no-eca",
     "vipe-pose",
@@ -20,6 +20,7 @@ pub const MODEL_NAMES: [&str; 13] = [
     "implicit-pose-bilinear",
     "implicit-pose-plain-rt",
     "implicit-pose-bilinear-plain-rt",
+    "implicit-pose-deep",
     "test-net",
 ];
 

@@ -88,6 +88,10 @@ pub struct PoseConfig {
     pub pyramid: Pyramid,
     /// The pose head.
     pub head: Head,
+    /// One more 3×3 stride-1 convolution after the backbone's stride-2
+    /// ones at strides 4, 8 and 16 (the shipped network underfits: its
+    /// backbone is one convolution per scale).
+    pub deep: bool,
 }
 
 impl PoseConfig {
@@ -99,6 +103,7 @@ impl PoseConfig {
         regions: REGIONS,
         pyramid: Pyramid::Implicit { frequencies: 2 },
         head: Head::DpPnp,
+        deep: false,
     };
 }
 
@@ -138,6 +143,13 @@ const fn pyramid_step(
     a.add(estimated, skip, Fused::Relu)
 }
 
+/// One backbone stage: a 3×3 stride-2 convolution to `c` channels and, if
+/// `deep`, a 3×3 stride-1 one after it.
+const fn backbone_stage(a: &mut Arch, x: TensorId, c: usize, deep: bool) -> TensorId {
+    let y = a.conv(x, c, 3, 2, 1, Fused::Relu, true);
+    if deep { a.conv(y, c, 3, 1, 1, Fused::Relu, true) } else { y }
+}
+
 /// One DP-PnP stage on both streams: 3×3 stride-2 convolutions to `c`
 /// channels, bidirectional lateral 1×1 projections added, scSE.
 const fn dp_pnp_stage(a: &mut Arch, xyz: TensorId, srm: TensorId, c: usize) -> (TensorId, TensorId) {
@@ -153,19 +165,23 @@ const fn dp_pnp_stage(a: &mut Arch, xyz: TensorId, srm: TensorId, c: usize) -> (
 /// The pose network for `cfg`.
 #[must_use]
 pub const fn pose(cfg: PoseConfig) -> Arch {
-    let name = match (cfg.pyramid, cfg.head) {
-        (Pyramid::Implicit { .. }, Head::DpPnp) => "implicit-pose",
-        (Pyramid::Bilinear, Head::DpPnp) => "implicit-pose-bilinear",
-        (Pyramid::Implicit { .. }, Head::Plain) => "implicit-pose-plain-rt",
-        (Pyramid::Bilinear, Head::Plain) => "implicit-pose-bilinear-plain-rt",
+    let name = match (cfg.pyramid, cfg.head, cfg.deep) {
+        (Pyramid::Implicit { .. }, Head::DpPnp, false) => "implicit-pose",
+        (Pyramid::Bilinear, Head::DpPnp, false) => "implicit-pose-bilinear",
+        (Pyramid::Implicit { .. }, Head::Plain, false) => "implicit-pose-plain-rt",
+        (Pyramid::Bilinear, Head::Plain, false) => "implicit-pose-bilinear-plain-rt",
+        (Pyramid::Implicit { .. }, Head::DpPnp, true) => "implicit-pose-deep",
+        (Pyramid::Bilinear, Head::DpPnp, true) => "implicit-pose-bilinear-deep",
+        (Pyramid::Implicit { .. }, Head::Plain, true) => "implicit-pose-plain-rt-deep",
+        (Pyramid::Bilinear, Head::Plain, true) => "implicit-pose-bilinear-plain-rt-deep",
     };
     let mut a = Arch::new(name, Shape::new(1, cfg.roi, cfg.roi, 3 + cfg.objects));
     let x = a.input();
     // Backbone: strides 2, 4, 8, 16.
     let c1 = a.conv(x, 16, 3, 2, 1, Fused::Relu, true);
-    let c2 = a.conv(c1, 32, 3, 2, 1, Fused::Relu, true);
-    let c3 = a.conv(c2, 48, 3, 2, 1, Fused::Relu, true);
-    let c4 = a.conv(c3, 64, 3, 2, 1, Fused::Relu, true);
+    let c2 = backbone_stage(&mut a, c1, 32, cfg.deep);
+    let c3 = backbone_stage(&mut a, c2, 48, cfg.deep);
+    let c4 = backbone_stage(&mut a, c3, 64, cfg.deep);
     // (latent, MLP hidden) channels per level.
     let p3 = pyramid_step(&mut a, c4, c3, (24, 48), cfg.pyramid);
     let p2 = pyramid_step(&mut a, p3, c2, (24, 48), cfg.pyramid);
@@ -258,6 +274,9 @@ pub const POSE_PLAIN_RT: Arch = pose(PoseConfig { head: Head::Plain, ..PoseConfi
 /// The bilinear pyramid with the plain RT head (ablation).
 pub const POSE_BILINEAR_PLAIN_RT: Arch =
     pose(PoseConfig { pyramid: Pyramid::Bilinear, head: Head::Plain, ..PoseConfig::DEFAULT });
+/// The default pose network with a deeper backbone
+/// ([`PoseConfig::deep`]).
+pub const POSE_DEEP: Arch = pose(PoseConfig { deep: true, ..PoseConfig::DEFAULT });
 /// The default detector.
 pub const DETECTOR: Arch = detector(DetectorConfig::DEFAULT);
 
@@ -510,10 +529,12 @@ const _: () = assert!(POSE.check().is_ok(), "implicit pose description is malfor
 const _: () = assert!(POSE_BILINEAR.check().is_ok(), "bilinear pose description is malformed");
 const _: () = assert!(POSE_PLAIN_RT.check().is_ok(), "plain-RT pose description is malformed");
 const _: () = assert!(POSE_BILINEAR_PLAIN_RT.check().is_ok(), "bilinear plain-RT description is malformed");
+const _: () = assert!(POSE_DEEP.check().is_ok(), "deep pose description is malformed");
 const _: () = assert!(DETECTOR.check().is_ok(), "detector description is malformed");
 const _: () = assert!(super::Plan::new(&POSE).arena_len() <= ARENA_BUDGET, "pose arena over budget");
 const _: () = assert!(super::Plan::new(&DETECTOR).arena_len() <= ARENA_BUDGET, "detector arena over budget");
 const _: () = assert!(DETECTOR.macs() + POSE.macs() <= MACS_BUDGET, "MACs over budget");
+const _: () = assert!(DETECTOR.macs() + POSE_DEEP.macs() <= MACS_BUDGET, "deep pose network's MACs over budget");
 
 #[cfg(test)]
 mod tests {
@@ -525,7 +546,7 @@ mod tests {
 
     #[test]
     fn budgets() {
-        for a in [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT, &POSE_BILINEAR_PLAIN_RT, &DETECTOR] {
+        for a in [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT, &POSE_BILINEAR_PLAIN_RT, &POSE_DEEP, &DETECTOR] {
             let plan = Plan::new(a);
             std::println!(
                 "{}: {} layers, arena {} B (no reuse {} B), {} MACs, {} parameter bytes",
@@ -592,7 +613,7 @@ mod tests {
     #[test]
     fn shapes_follow_the_design() {
         let out = |a: &Arch, o: usize| a.shape(a.outputs()[o]);
-        for a in [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT] {
+        for a in [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT, &POSE_DEEP] {
             assert_eq!(a.shape(a.input()), Shape::new(1, ROI, ROI, 3 + OBJECTS));
             assert_eq!(out(a, MASK_OUTPUT), Shape::new(1, ROI / 2, ROI / 2, 1));
             assert_eq!(out(a, SRM_OUTPUT), Shape::new(1, ROI / 2, ROI / 2, REGIONS + 1));
@@ -602,7 +623,8 @@ mod tests {
         assert_eq!(out(&DETECTOR, HEATMAP_OUTPUT), Shape::new(1, 16, 20, OBJECTS));
         assert_eq!(out(&DETECTOR, BOX_OUTPUT), Shape::new(1, 16, 20, 4));
         // The variants are distinct descriptions (blobs cannot be swapped).
-        let hashes = [POSE.hash(), POSE_BILINEAR.hash(), POSE_PLAIN_RT.hash(), POSE_BILINEAR_PLAIN_RT.hash()];
+        let hashes =
+            [POSE.hash(), POSE_BILINEAR.hash(), POSE_PLAIN_RT.hash(), POSE_BILINEAR_PLAIN_RT.hash(), POSE_DEEP.hash()];
         for (i, a) in hashes.iter().enumerate() {
             for b in &hashes[i + 1..] {
                 assert_ne!(a, b);

@@ -24,8 +24,9 @@ pub use plan::Plan;
 /// Every description this build knows: the VIPE defaults, the paper's
 /// ablations (no ECA, no MSF, M in {5, 7, 11}), the implicit-pose detector
 /// and pose networks with their ablations (bilinear pyramid, plain RT head)
+/// and the deeper-backbone variant,
 /// and the [`testnet::TEST_NET`].
-pub static KNOWN: [Arch; 13] = [
+pub static KNOWN: [Arch; 14] = [
     vipe::FUSION,
     vipe::FUSION_NO_ECA,
     vipe::POSE,
@@ -38,6 +39,7 @@ pub static KNOWN: [Arch; 13] = [
     implicit::POSE_BILINEAR,
     implicit::POSE_PLAIN_RT,
     implicit::POSE_BILINEAR_PLAIN_RT,
+    implicit::POSE_DEEP,
     testnet::TEST_NET,
 ];
 
