@@ -120,11 +120,11 @@ fn map_errors(out: &PoseOutputs, sample: &RoiSample, half_extent: [f32; 3]) -> M
         }
     }
     let on = truth.len();
-    let spread = spread(&truth);
+    let truth_spread = spread(&truth);
     MapErrors {
         mask_iou: if union > 0 { inter as f64 / union as f64 } else { 1.0 },
         xyz_error_m: if on > 0 { err / on as f64 } else { 0.0 },
-        xyz_spread_ratio: if spread > 0.0 { self::spread(&predicted) / spread } else { 1.0 },
+        xyz_spread_ratio: if truth_spread > 0.0 { spread(&predicted) / truth_spread } else { 1.0 },
     }
 }
 
