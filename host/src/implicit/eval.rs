@@ -263,7 +263,7 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
     let mut per_object = Vec::new();
     let (mut correct, mut total) = (0.0, 0usize);
     for (k, model) in set.objects.iter().enumerate() {
-        let mine: Vec<&InstanceResult> = results.iter().filter(|r| set.instances[r.instance].object == k).collect();
+        let mine = of_object(set, results, k);
         if mine.is_empty() {
             continue;
         }
@@ -352,8 +352,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 #[must_use]
 pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value {
     let detected: Vec<&InstanceResult> = results.iter().filter(|r| r.detected).collect();
-    let mean =
-        |f: fn(&InstanceResult) -> f64| detected.iter().map(|r| f(r)).sum::<f64>() / detected.len().max(1) as f64;
+    let mean = |f: fn(&InstanceResult) -> f64| mean_of(&detected, f);
     let occluded: Vec<InstanceResult> =
         results.iter().filter(|r| set.instances[r.instance].visible_fraction < 0.8).cloned().collect();
     json!({
@@ -376,13 +375,27 @@ pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value
     })
 }
 
+/// The results of object `k`'s instances.
+fn of_object<'a>(
+    set: &GtSet,
+    results: impl IntoIterator<Item = &'a InstanceResult>,
+    k: usize,
+) -> Vec<&'a InstanceResult> {
+    results.into_iter().filter(|r| set.instances[r.instance].object == k).collect()
+}
+
+/// The mean of `f` over `results` (0 for none).
+fn mean_of(results: &[&InstanceResult], f: fn(&InstanceResult) -> f64) -> f64 {
+    results.iter().map(|r| f(r)).sum::<f64>() / results.len().max(1) as f64
+}
+
 /// Per object, the mean mask IoU, XYZ error and XYZ spread ratio of the
 /// instances cropped.
 fn maps_per_object(set: &GtSet, detected: &[&InstanceResult]) -> Value {
     let objects = set.objects.iter().enumerate().filter_map(|(k, model)| {
-        let mine: Vec<&&InstanceResult> = detected.iter().filter(|r| set.instances[r.instance].object == k).collect();
+        let mine = of_object(set, detected.iter().copied(), k);
         let n = mine.len();
-        let mean = |f: fn(&InstanceResult) -> f64| mine.iter().map(|r| f(r)).sum::<f64>() / n as f64;
+        let mean = |f: fn(&InstanceResult) -> f64| mean_of(&mine, f);
         (n > 0).then(|| {
             json!({
                 "object": model.name,
