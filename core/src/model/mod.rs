@@ -23,9 +23,8 @@ pub use plan::Plan;
 
 /// Every description this build knows: the VIPE defaults, the paper's
 /// ablations (no ECA, no MSF, M in {5, 7, 11}), the implicit-pose detector
-/// and pose networks with their ablations (bilinear pyramid, plain RT head)
-/// and the deeper-backbone variant,
-/// and the [`testnet::TEST_NET`].
+/// and pose networks with their variants (bilinear pyramid, plain RT head,
+/// deeper backbone) and the [`testnet::TEST_NET`].
 pub static KNOWN: [Arch; 14] = [
     vipe::FUSION,
     vipe::FUSION_NO_ECA,
