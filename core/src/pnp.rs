@@ -634,6 +634,34 @@ pub fn ransac(
     })
 }
 
+/// How far, relative, the depths of [`fuse`]'s two estimates may differ
+/// for it to take PnP's rotation: 10 %, chosen on a selection set held out
+/// from training and from the reported evaluations (5, 10, 20 and 30 %
+/// tried; 10 to 30 % score within a point of each other).
+pub const FUSE_DEPTH_TOLERANCE: f32 = 0.10;
+
+/// The disentangled pose of CDPN (Li, Wang and Ji, "CDPN: Coordinates-Based
+/// Disentangled Pose Network", ICCV 2019): rotation from PnP on the dense
+/// correspondences, translation from the network's own head, which
+/// estimates the depth better than PnP on a map that is slightly too
+/// small or too large. PnP's rotation is only taken when its translation's
+/// depth agrees with the network's within `tolerance` (relative): a map
+/// whose scale is badly off (a network hedging towards the object's mean
+/// shrinks it, and PnP then puts the object too near) gives no usable
+/// rotation either, and the network's whole pose is kept. So is it without
+/// a PnP pose, or when either depth is not a positive finite number.
+#[must_use]
+pub fn fuse(network: &RigidPose, pnp: Option<&RigidPose>, tolerance: f32) -> RigidPose {
+    let Some(pnp) = pnp else { return *network };
+    let (zn, zp) = (network.translation[2], pnp.translation[2]);
+    let positive = |z: f32| z.is_finite() && z > 0.0;
+    if positive(zn) && positive(zp) && (zp / zn - 1.0).abs() <= tolerance {
+        RigidPose { rotation: pnp.rotation, translation: network.translation }
+    } else {
+        *network
+    }
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;
@@ -836,5 +864,28 @@ mod tests {
         let mut mask = vec![false; 40];
         let tight = RansacConfig { threshold_px: 0.01, ..RansacConfig::DEFAULT };
         assert_eq!(ransac(&junk, &CAMERA, &tight, &mut mask), Err(PnpError::NoConsensus));
+    }
+
+    #[test]
+    fn fuse_takes_pnp_rotation_only_when_the_depths_agree() {
+        let network = truth(0.1, -0.2, 0.3, [0.1, -0.05, 3.0]);
+        let pnp = truth(0.15, -0.25, 0.2, [0.12, -0.02, 3.2]);
+        let split = RigidPose { rotation: pnp.rotation, translation: network.translation };
+        // 3.2 / 3.0 is 6.7 % deeper.
+        assert_eq!(fuse(&network, Some(&pnp), 0.10), split);
+        assert_eq!(fuse(&network, Some(&pnp), 0.05), network);
+        let near = RigidPose { translation: [0.12, -0.02, 2.8], ..pnp };
+        assert_eq!(fuse(&network, Some(&near), 0.10), split);
+        assert_eq!(fuse(&network, Some(&near), 0.06), network);
+        assert_eq!(fuse(&network, None, 0.10), network);
+        for z in [0.0, -3.0, f32::NAN, f32::INFINITY] {
+            let odd = RigidPose { translation: [0.0, 0.0, z], ..pnp };
+            assert_eq!(fuse(&network, Some(&odd), 0.10), network, "PnP depth {z}");
+            let odd_net = RigidPose { translation: [0.0, 0.0, z], ..network };
+            // Its own pose back (compared bitwise: NaN is not equal to itself).
+            let kept = fuse(&odd_net, Some(&pnp), 0.10);
+            assert_eq!(kept.rotation, odd_net.rotation, "network depth {z}");
+            assert_eq!(kept.translation.map(f32::to_bits), odd_net.translation.map(f32::to_bits));
+        }
     }
 }
