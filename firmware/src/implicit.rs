@@ -22,7 +22,10 @@
 //! 5. **EPnP**: the classical baseline on the same maps:
 //!    [`implicit::correspondences`] then RANSAC EPnP with Gauss–Newton
 //!    refinement ([`pnp::ransac`]), inliers within one output cell, as
-//!    `orbpose eval-implicit` scores it.
+//!    `orbpose eval-implicit` scores it;
+//! 6. **fuse**: EPnP's rotation with the network's translation where the
+//!    two depths agree ([`pnp::fuse`], CDPN's split), else the network's
+//!    pose: the estimate `orbpose eval-implicit` reports as `fused`.
 //!
 //! and condenses what came out into an [`ImplicitReport`], with the
 //! instructions each stage took. Equal reports on the host and a board
@@ -315,6 +318,9 @@ pub struct ImplicitReport {
     pub correspondences: usize,
     /// The EPnP baseline on them.
     pub epnp: Result<PnpSolution, PnpError>,
+    /// The two combined ([`pnp::fuse`]); none when the network's pose did
+    /// not decode.
+    pub fused: Option<RigidPose>,
     /// What each stage cost.
     pub counts: StageCounts,
 }
@@ -452,6 +458,8 @@ pub fn run(
     let config = RansacConfig { threshold_px: (roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
     let (points, inliers) = (points.get(..n).unwrap_or(&[]), inliers.get_mut(..n).unwrap_or(&mut []));
     let epnp = pnp::ransac(points, &scene.camera, &config, inliers);
+    let pnp_pose = epnp.as_ref().ok().map(|s| &s.pose);
+    let fused = network.as_ref().ok().map(|n| pnp::fuse(n, pnp_pose, pnp::FUSE_DEPTH_TOLERANCE));
     let t5 = counter();
 
     let d = |a: u64, b: u64| b.saturating_sub(a);
@@ -463,6 +471,7 @@ pub fn run(
         network,
         correspondences: n,
         epnp,
+        fused,
         counts: StageCounts {
             detect: d(td, t0),
             crop: d(t0, t1),
@@ -573,6 +582,11 @@ mod tests {
         assert_eq!(first.counts, StageCounts { detect: 1, crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1 });
         assert_eq!((first.source, first.roi), (RoiSource::Scene, scene.roi));
         assert!(first.correspondences <= POINTS);
+        // Fused: the network's translation, and its rotation or EPnP's.
+        let (network, fused) = (first.network.unwrap(), first.fused.unwrap());
+        assert_eq!(fused.translation, network.translation);
+        let epnp_rotation = first.epnp.map(|s| s.pose.rotation).ok();
+        assert!(fused.rotation == network.rotation || Some(fused.rotation) == epnp_rotation);
         // The same scene gives the same report; another class does not.
         let again = run(None, &model, &scene, host.buffers(), || 0).unwrap();
         assert_eq!(ImplicitReport { counts: first.counts, ..again }, first);

@@ -21,7 +21,7 @@
 //! ...
 //! flight.frames=7 poses=3 ... expected=yes
 //! implicit.validate_instructions=<validating the implicit-pose blob>
-//! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n>
+//! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n> fused=<R>,<t>
 //! implicit.instructions=<detect>,<crop>,<maps>,<dp-pnp>,<decode>,<epnp>
 //! result=pass
 //! ```
@@ -29,7 +29,8 @@
 //! ([`write_implicit`]; `implicit=absent` without a scene; the ROI's
 //! source is `scene`, `detected:<class>,<logit>,<x0>,<y0>,<x1>,<y1>` or
 //! `missed:<detections of other classes>`; `network=` or `epnp=` say
-//! `error <message>` when that estimate failed.)
+//! `error <message>` when that estimate failed, `fused=none` when the
+//! network's did.)
 //!
 //! Pose and confidence are `f32` in Rust's `{}` form, the shortest text that
 //! reads back as the same value, so equal text means equal bits on every
@@ -167,6 +168,11 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
             write!(out, " inliers={}/{}", solution.inliers, report.correspondences)?;
         }
         Err(e) => write!(out, "error {e} inliers=0/{}", report.correspondences)?,
+    }
+    out.write_str(" fused=")?;
+    match &report.fused {
+        Some(pose) => write_rigid(out, pose)?,
+        None => out.write_str("none")?,
     }
     let c = &report.counts;
     writeln!(out, "\nimplicit.instructions={},{},{},{},{},{}", c.detect, c.crop, c.maps, c.dp_pnp, c.decode, c.epnp)
