@@ -7,9 +7,9 @@
 //! does).
 //!
 //! - **int8 vs float**, the bound VIPE's weights are held to: the int8 mean
-//!   ADD(-S) error of the network's pose and of EPnP on its maps within
-//!   10 % of the float model's, the mask IoU within 0.01 and the XYZ error
-//!   within 5 %.
+//!   ADD(-S) error of the network's pose, of EPnP on its maps and of the
+//!   two fused within 10 % of the float model's, the mask IoU within 0.01
+//!   and the XYZ error within 5 %.
 //! - **Regression**: the int8 figures no worse than
 //!   `weights/blobs/implicit-eval-render40.json` (written by
 //!   `orbpose eval-implicit --blob ... --json` on the same render) by more
@@ -98,6 +98,7 @@ fn int8_tracks_its_float_checkpoint() {
     for (what, pick) in [
         ("network", (|r: &InstanceResult| r.network) as fn(&InstanceResult) -> Option<RigidPose>),
         ("epnp", |r: &InstanceResult| r.epnp),
+        ("fused", |r: &InstanceResult| r.fused),
     ] {
         let (f, i) = (mean_add_mm(set, &float, int8, pick), mean_add_mm(set, int8, &float, pick));
         println!(
@@ -130,7 +131,7 @@ fn int8_holds_its_recorded_accuracy() {
     let was: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).expect("recorded figures")).expect("JSON");
     assert_eq!(now["instances"], was["instances"], "the render changed");
-    for what in ["network", "epnp"] {
+    for what in ["network", "epnp", "fused"] {
         let (w, n) = (was[what]["recall"].as_f64().unwrap(), now[what]["recall"].as_f64().unwrap());
         println!("{what}: ADD(-S) recall recorded {w:.3}, now {n:.3}");
         assert!(n >= w - RECALL_MARGIN, "{what}: recall {n:.3} below recorded {w:.3}");

@@ -138,7 +138,7 @@ pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
             o["mean_xyz_spread_ratio"].as_f64().unwrap_or(f64::NAN)
         );
     }
-    for (label, key) in [("network", "network"), ("EPnP + RANSAC", "epnp")] {
+    for (label, key) in [("network", "network"), ("EPnP + RANSAC", "epnp"), ("fused", "fused")] {
         println!(
             "  {label}: {:.1} % (occluded: {:.1} % of {})",
             100.0 * r[key]["recall"].as_f64().unwrap_or(0.0),

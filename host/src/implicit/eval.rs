@@ -75,6 +75,9 @@ pub struct InstanceResult {
     /// EPnP + RANSAC + refinement on the predicted correspondences, if it
     /// found a pose.
     pub epnp: Option<RigidPose>,
+    /// The two combined ([`pnp::fuse`]): EPnP's rotation with the network's
+    /// translation where their depths agree, else the network's pose.
+    pub fused: Option<RigidPose>,
     /// Cells the mask head marks (the EPnP correspondences).
     pub correspondences: usize,
     /// Intersection over union of the marked cells and the instance's.
@@ -217,6 +220,7 @@ pub fn evaluate_with(
                 truth,
                 network: None,
                 epnp: None,
+                fused: None,
                 correspondences: 0,
                 mask_iou: 0.0,
                 xyz_error_m: 0.0,
@@ -235,6 +239,7 @@ pub fn evaluate_with(
         // own resolution.
         let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
         let epnp = pnp::ransac(&points, &camera, &config, &mut inliers).ok().map(|s| s.pose);
+        let fused = network.map(|n| pnp::fuse(&n, epnp.as_ref(), pnp::FUSE_DEPTH_TOLERANCE));
         // The XYZ targets as trained: canonical for the symmetric object.
         let maps = map_errors(&out, &prepare(set, inst, sample).sample, model.half_extent);
         results.push(InstanceResult {
@@ -242,6 +247,7 @@ pub fn evaluate_with(
             truth,
             network,
             epnp,
+            fused,
             correspondences: points.len(),
             mask_iou: maps.mask_iou,
             xyz_error_m: maps.xyz_error_m,
@@ -347,7 +353,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     a + (b - a) * frac
 }
 
-/// The report of [`evaluate`]'s results: the network's pose and EPnP's,
+/// The report of [`evaluate`]'s results: the network's pose, EPnP's and the two fused,
 /// all instances and the occluded ones (under 80 % visible).
 #[must_use]
 pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value {
@@ -362,10 +368,12 @@ pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value
         "threshold": "0.1 diameter",
         "network": scores(set, results, |r| r.network),
         "epnp": scores(set, results, |r| r.epnp),
+        "fused": scores(set, results, |r| r.fused),
         "occluded": {
             "instances": occluded.len(),
             "network": scores(set, &occluded, |r| r.network),
             "epnp": scores(set, &occluded, |r| r.epnp),
+            "fused": scores(set, &occluded, |r| r.fused),
         },
         "detected": detected.len(),
         "mean_correspondences": mean(|r| r.correspondences as f64),
@@ -512,6 +520,9 @@ mod tests {
         // depth. Broken geometry scores near 0.
         let epnp = r["epnp"]["recall"].as_f64().unwrap();
         assert!(epnp >= 8.0 / 9.0 - 1e-9, "EPnP recall {epnp}: {r:#}");
+        // Fused: EPnP's rotation where its depth agrees, the (exact) network
+        // pose where it does not.
+        assert_eq!(r["fused"]["recall"].as_f64(), Some(1.0), "{r:#}");
         // And a wrong rotation is caught.
         let flipped = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| {
             let mut o = oracle(set, i, s);
@@ -523,6 +534,9 @@ mod tests {
         .unwrap();
         let r = report(set, &flipped, "flipped");
         assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
+        // Fusing replaces the flipped rotation by EPnP's (the maps are
+        // exact) wherever the depths agree.
+        assert!(r["fused"]["recall"].as_f64().unwrap() >= 8.0 / 9.0 - 1e-9, "{r:#}");
         // The split into halves names the wrong one: with the true rotation
         // every flipped estimate is right, with its own rotation few are.
         let halves = |r: &Value, key: &str| {
