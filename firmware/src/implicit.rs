@@ -39,12 +39,14 @@
 use core::fmt;
 
 use crc::Digest;
+use orbpose_core::layout::Shape;
+use orbpose_core::model::arch::Arch;
 use orbpose_core::model::implicit::{
-    self, BOX_OUTPUT, DETECTOR, DecodeError, Detection, DetectorMaps, HEATMAP_OUTPUT, MASK_OUTPUT, OBJECTS, POSE, ROI,
-    RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
+    self, BOX_OUTPUT, DETECTOR, DecodeError, Detection, DetectorMaps, HEATMAP_OUTPUT, MASK_OUTPUT, OBJECTS, POSE,
+    POSE_BILINEAR, POSE_BILINEAR_PLAIN_RT, POSE_DEEP, POSE_PLAIN_RT, ROI, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
 };
 use orbpose_core::model::pipeline::centre_pixel;
-use orbpose_core::model::{ModelError, Plan, TensorQuant, ValidatedModel};
+use orbpose_core::model::{ModelError, Plan, TensorQuant, ValidatedModel, blob};
 use orbpose_core::pnp::{self, Correspondence, PnpError, PnpSolution, RansacConfig};
 use orbpose_core::pose::{Camera, RigidPose};
 use orbpose_core::roi::{self, Roi, RoiError, ZOOM_SCALE};
@@ -58,11 +60,67 @@ pub const BLOB: &str = "implicit-pose.blob";
 /// The shipped detector blob, when there is one.
 pub const DETECTOR_BLOB: &str = "implicit-detect.blob";
 
-/// Arena bytes of [`POSE`] and [`DETECTOR`], which run one after the other
-/// in one arena.
+/// The pose networks the boards run, told apart by the description hash
+/// their blob records: the shipped description ([`POSE`]) and its
+/// variants (bilinear pyramid, plain RT head, both, deeper backbone), which
+/// all read the same input and give the same four outputs.
+pub const POSE_VARIANTS: [&Arch; 5] = [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT, &POSE_BILINEAR_PLAIN_RT, &POSE_DEEP];
+
+/// [`POSE_VARIANTS`]' description hashes, worked out by the compiler.
+// Compile-time loops: an index out of bounds here fails the build, it
+// cannot panic on a board.
+#[allow(clippy::indexing_slicing)]
+const POSE_HASHES: [u64; POSE_VARIANTS.len()] = {
+    let mut hashes = [0; POSE_VARIANTS.len()];
+    let mut i = 0;
+    while i < POSE_VARIANTS.len() {
+        hashes[i] = POSE_VARIANTS[i].hash();
+        i += 1;
+    }
+    hashes
+};
+
+const fn same_shape(a: Shape, b: Shape) -> bool {
+    a.n == b.n && a.h == b.h && a.w == b.w && a.c == b.c
+}
+
+// Every variant reads the input [`run`] writes and gives the outputs it reads.
+// A compile-time loop, like POSE_HASHES'.
+#[allow(clippy::indexing_slicing)]
+const _: () = {
+    let mut i = 0;
+    while i < POSE_VARIANTS.len() {
+        let v = POSE_VARIANTS[i];
+        assert!(same_shape(v.shape(v.input()), POSE.shape(POSE.input())), "a pose variant's input differs");
+        let outputs = [MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, RT_OUTPUT];
+        let mut k = 0;
+        while k < outputs.len() {
+            let o = outputs[k];
+            assert!(
+                same_shape(v.shape(v.output_at(o)), POSE.shape(POSE.output_at(o))),
+                "a pose variant's output differs"
+            );
+            k += 1;
+        }
+        i += 1;
+    }
+};
+
+/// Arena bytes of the largest of [`POSE_VARIANTS`] and [`DETECTOR`], which
+/// run one after the other in one arena.
+// A compile-time loop, like POSE_HASHES'.
+#[allow(clippy::indexing_slicing)]
 pub const ARENA_LEN: usize = {
-    let (pose, detector) = (Plan::new(&POSE).arena_len(), Plan::new(&DETECTOR).arena_len());
-    if pose > detector { pose } else { detector }
+    let mut len = Plan::new(&DETECTOR).arena_len();
+    let mut i = 0;
+    while i < POSE_VARIANTS.len() {
+        let pose = Plan::new(POSE_VARIANTS[i]).arena_len();
+        if pose > len {
+            len = pose;
+        }
+        i += 1;
+    }
+    len
 };
 
 /// Detections kept per frame ([`implicit::MAX_DETECTIONS`]).
@@ -247,7 +305,7 @@ pub enum ImplicitError {
     Roi(RoiError),
     /// The object class is not one of the network's.
     Object(u32),
-    /// The outputs are not the shapes of [`POSE`].
+    /// The outputs are not the shapes of [`POSE`]'s.
     Shape,
 }
 
@@ -325,13 +383,17 @@ pub struct ImplicitReport {
     pub counts: StageCounts,
 }
 
-/// The pose network on `blob`, validated (which runs it once on a zero
-/// input) in `arena`.
+/// The pose network on `blob`, whichever of [`POSE_VARIANTS`] its header
+/// names, validated (which runs it once on a zero input) in `arena`.
 ///
 /// # Errors
-/// [`ImplicitError::Model`] for a blob that does not validate.
+/// [`ImplicitError::Model`] for a blob that does not validate or was
+/// exported for another description.
 pub fn validate<'b>(blob: &'b [u8], arena: &mut [i8]) -> Result<ValidatedModel<'b>, ImplicitError> {
-    Ok(ValidatedModel::new(&POSE, blob, arena)?)
+    let hash = blob::parse_header(blob)?.arch_hash;
+    let variant = POSE_HASHES.iter().position(|&h| h == hash).and_then(|i| POSE_VARIANTS.get(i));
+    let arch = variant.ok_or(ImplicitError::Model(ModelError::ArchHash))?;
+    Ok(ValidatedModel::new(arch, blob, arena)?)
 }
 
 /// The detector on `blob`, validated in `arena`.
@@ -380,7 +442,7 @@ fn digest_i8(digest: &mut Digest<'_, u32>, tensor: &[i8]) {
     }
 }
 
-/// Runs `model` (validated [`POSE`]) on `scene` in `buffers`, after
+/// Runs `model` (one of [`POSE_VARIANTS`], validated) on `scene` in `buffers`, after
 /// `detector` (validated [`DETECTOR`]) when given, reading `counter`
 /// between stages.
 ///
@@ -429,8 +491,9 @@ pub fn run(
 
     // The last layer that writes one of the three maps: what follows is
     // the DP-PnP head.
-    let heads = [MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT].map(|o| POSE.output_at(o));
-    let last_map = POSE.layers().iter().rposition(|l| heads.contains(&l.output)).ok_or(ImplicitError::Shape)?;
+    let arch = model.arch();
+    let heads = [MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT].map(|o| arch.output_at(o));
+    let last_map = arch.layers().iter().rposition(|l| heads.contains(&l.output)).ok_or(ImplicitError::Shape)?;
     let mut t2 = t1;
     model.run_observed(arena, |i, _| {
         if i == last_map {

@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use orbpose_core::model::Arch;
 use orbpose_core::pose::RigidPose;
 use orbpose_host::eval::add;
 use orbpose_host::eval::pipeline::load_float;
@@ -53,13 +54,23 @@ fn render() -> &'static (GtSet, Vec<Vec<u8>>) {
 /// The default minimum visible fraction of `eval-implicit`.
 const MIN_VISIBLE: f32 = 0.1;
 
+fn shipped_blob() -> AlignedBlob {
+    AlignedBlob::new(&std::fs::read(weights("blobs/implicit-pose.blob")).expect("the shipped blob"))
+}
+
+/// The pose variant the shipped blob was exported for (its checkpoint is
+/// of the same).
+fn shipped_arch() -> &'static Arch {
+    let header = orbpose_core::model::blob::parse_header(shipped_blob().bytes()).expect("a blob header");
+    orbpose_core::model::find(header.arch_hash).expect("a known description")
+}
+
 fn int8_results() -> &'static Vec<InstanceResult> {
     static RESULTS: OnceLock<Vec<InstanceResult>> = OnceLock::new();
     RESULTS.get_or_init(|| {
         let (set, images) = render();
-        let bytes = std::fs::read(weights("blobs/implicit-pose.blob")).expect("the shipped blob");
-        let blob = AlignedBlob::new(&bytes);
-        let arch = &orbpose_core::model::implicit::POSE;
+        let blob = shipped_blob();
+        let arch = shipped_arch();
         evaluate(set, images, &Predictor::Int8 { arch, blob: &blob }, MIN_VISIBLE, None).expect("int8 evaluation")
     })
 }
@@ -90,7 +101,8 @@ fn mean_add_mm(
 #[test]
 fn int8_tracks_its_float_checkpoint() {
     let (set, images) = render();
-    let net = load_float("implicit-pose", &weights("checkpoints/implicit-pose.safetensors")).expect("checkpoint");
+    let name = orbpose_host::inspect::name_of(shipped_arch()).expect("a named description");
+    let net = load_float(name, &weights("checkpoints/implicit-pose.safetensors")).expect("checkpoint");
     let float = evaluate(set, images, &Predictor::Float(&net), MIN_VISIBLE, None).expect("float evaluation");
     let int8 = int8_results();
     assert_eq!(float.len(), int8.len());

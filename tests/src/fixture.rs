@@ -247,17 +247,31 @@ impl ImplicitFixture {
 
     /// The boards' implicit-pose code ([`implicit::validate`],
     /// [`implicit::run`], [`report::write_implicit`]) on the scene here,
-    /// with a clock that ticks once a read: its lines and its result.
+    /// with the shipped blobs and a clock that ticks once a read: its lines
+    /// and its result.
     ///
     /// # Errors
-    /// The scene or the shipped blob is refused.
+    /// The scene or a shipped blob is refused.
     pub fn run_on_host(&self) -> Result<(String, Result<ImplicitReport, ImplicitError>), String> {
+        let detector = orbpose_weights::find(implicit::DETECTOR_BLOB).map(|d| d.bytes);
+        self.run_blob_on_host(orbpose_weights_blob()?, detector)
+    }
+
+    /// [`ImplicitFixture::run_on_host`] with the pose blob `blob` (16-byte
+    /// aligned) and `detector`'s blob, if any.
+    ///
+    /// # Errors
+    /// The scene or a blob is refused.
+    pub fn run_blob_on_host(
+        &self,
+        blob: &[u8],
+        detector: Option<&[u8]>,
+    ) -> Result<(String, Result<ImplicitReport, ImplicitError>), String> {
         let scene = Scene::parse(&self.bytes).map_err(|e| e.to_string())?;
-        let blob = orbpose_weights_blob()?;
         let mut arena = vec![0i8; implicit::ARENA_LEN].into_boxed_slice();
         let model = implicit::validate(blob, &mut arena).map_err(|e| e.to_string())?;
-        let detector = match orbpose_weights::find(implicit::DETECTOR_BLOB) {
-            Some(d) => Some(implicit::validate_detector(d.bytes, &mut arena).map_err(|e| e.to_string())?),
+        let detector = match detector {
+            Some(d) => Some(implicit::validate_detector(d, &mut arena).map_err(|e| e.to_string())?),
             None => None,
         };
         let mut arena: Box<[i8; implicit::ARENA_LEN]> = arena.try_into().map_err(|_| "arena size")?;

@@ -176,3 +176,39 @@ fn mps2_an500_matches_host() {
 fn virt_rv32_matches_host() {
     check_board(&qemu::VIRT_RV32);
 }
+
+/// The boards' implicit-pose code takes each pose variant the host trains
+/// (bilinear pyramid, plain RT head, deeper backbone), found by the
+/// description hash its blob records, and runs it on the fixture's scene
+/// (seeded weights: this checks the dispatch and the run, not accuracy);
+/// a blob of another network is refused by name.
+#[test]
+fn every_pose_variant_runs_through_the_boards_code() {
+    use orbpose_core::model::ModelError;
+    use orbpose_firmware::implicit::{ImplicitError, POSE_VARIANTS};
+    use orbpose_host::parity::AlignedBlob;
+    use orbpose_host::quantize::{SeededExport, export_seeded};
+
+    let opts = SeededExport { images: 2, bn_passes: 2, ..SeededExport::default() };
+    let implicit = &fixture().implicit;
+    let mut results = Vec::new();
+    for arch in POSE_VARIANTS {
+        let (_, bytes) = export_seeded(arch, &opts).expect("seeded export");
+        let blob = AlignedBlob::new(&bytes);
+        let (text, result) = implicit.run_blob_on_host(blob.bytes(), None).expect("the variant validates");
+        let report = result.unwrap_or_else(|e| panic!("{text}: {e}"));
+        assert_eq!(report.fused.is_some(), report.network.is_ok(), "{text}");
+        assert!(text.starts_with("implicit=pose roi=scene") && text.contains(" fused="), "{text}");
+        results.push(text);
+    }
+    // Five different networks, five different results (a head variant
+    // shares its maps with the DP-PnP one of the same seed, not its pose).
+    results.sort_unstable();
+    results.dedup();
+    assert_eq!(results.len(), POSE_VARIANTS.len());
+    let (_, detector) = export_seeded(&orbpose_core::model::implicit::DETECTOR, &opts).expect("seeded export");
+    let mut arena = vec![0i8; orbpose_firmware::implicit::ARENA_LEN];
+    let detector = AlignedBlob::new(&detector);
+    let refused = orbpose_firmware::implicit::validate(detector.bytes(), &mut arena);
+    assert_eq!(refused.err(), Some(ImplicitError::Model(ModelError::ArchHash)));
+}
