@@ -262,3 +262,22 @@ fn pool_or_resize_with_its_own_quantisation_is_refused() {
         }
     }
 }
+
+#[test]
+fn arch_hash_reads_the_checked_header_only() {
+    let bytes = write(&TINY, 4);
+    assert_eq!(blob::arch_hash(&bytes), Ok(TINY.hash()));
+    assert_eq!(blob::parse_header(&bytes).map(|h| h.arch_hash), Ok(TINY.hash()));
+    // A flipped payload byte: the header still names the description, the
+    // whole blob is refused.
+    let mut payload = bytes.clone();
+    let last = payload.len() - 5;
+    payload[last] ^= 1;
+    assert_eq!(blob::arch_hash(&payload), Ok(TINY.hash()));
+    assert_eq!(blob::parse_header(&payload), Err(ModelError::BlobCrc));
+    // A flipped hash byte is caught by the header CRC.
+    let mut header = bytes.clone();
+    header[16] ^= 1;
+    assert_eq!(blob::arch_hash(&header), Err(ModelError::HeaderCrc));
+    assert_eq!(blob::arch_hash(&bytes[..20]), Err(ModelError::Length));
+}

@@ -58,6 +58,8 @@ fn check(bytes: &[u8], seed: &[u8]) {
     let blob = &aligned[..bytes.len()];
     let mut arena = vec![0i8; Plan::new(arch).arena_len()];
     let Ok(model) = ValidatedModel::new(arch, blob, &mut arena) else { return };
+    // What the header alone says agrees with what validated.
+    assert_eq!(blob::arch_hash(blob), Ok(arch.hash()));
     let input_len = arch.shape(arch.input()).elements().unwrap_or(0);
     let input: Vec<i8> = seed.iter().map(|&b| b as i8).cycle().take(input_len).collect();
     if input.len() == input_len {

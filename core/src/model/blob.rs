@@ -313,9 +313,16 @@ pub struct Header {
     pub total_len: usize,
 }
 
-/// Checks everything that does not need the description: length, magic,
-/// version, header CRC, whole-blob CRC, table and payload bounds.
-pub fn parse_header(blob: &[u8]) -> Result<Header, ModelError> {
+/// The [`Arch::hash`] a blob records, from its fixed header alone (length,
+/// magic, version and header CRC checked; not the rest of the blob): which
+/// description to validate it against, without paying for the whole-blob
+/// CRC twice. [`parse_header`] checks everything.
+pub fn arch_hash(blob: &[u8]) -> Result<u64, ModelError> {
+    fixed_header(blob).map(|h| h.arch_hash)
+}
+
+/// The fixed header's fields, after its length, magic, version and CRC.
+fn fixed_header(blob: &[u8]) -> Result<Header, ModelError> {
     if blob.len() < HEADER_LEN + 4 {
         return Err(ModelError::Length);
     }
@@ -329,13 +336,19 @@ pub fn parse_header(blob: &[u8]) -> Result<Header, ModelError> {
     if CRC32.checksum(blob.get(..44).ok_or(ModelError::Length)?) != header_crc {
         return Err(ModelError::HeaderCrc);
     }
-    let h = Header {
+    Ok(Header {
         entry_count: u32_at(blob, 12)? as usize,
         arch_hash: u64_at(blob, 16)?,
         payload_offset: u32_at(blob, 28)? as usize,
         payload_len: u32_at(blob, 32)? as usize,
         total_len: u32_at(blob, 36)? as usize,
-    };
+    })
+}
+
+/// Checks everything that does not need the description: length, magic,
+/// version, header CRC, whole-blob CRC, table and payload bounds.
+pub fn parse_header(blob: &[u8]) -> Result<Header, ModelError> {
+    let h = fixed_header(blob)?;
     if usize::from(u16_at(blob, 10)?) != HEADER_LEN
         || u32_at(blob, 24)? as usize != HEADER_LEN
         || u32_at(blob, 40)? != 0
