@@ -635,28 +635,31 @@ pub fn ransac(
 }
 
 /// How far, relative, the depths of [`fuse`]'s two estimates may differ
-/// for it to take PnP's rotation: 10 %, chosen on a selection set held out
-/// from training and from the reported evaluations (5, 10, 20 and 30 %
-/// tried; 10 to 30 % score within a point of each other).
+/// for it to combine them: 10 %, chosen on a selection set held out from
+/// training and from the reported evaluations (5, 10, 20 and 30 % tried;
+/// 10 to 30 % score within a point of each other).
 pub const FUSE_DEPTH_TOLERANCE: f32 = 0.10;
 
-/// The disentangled pose of CDPN (Li, Wang and Ji, "CDPN: Coordinates-Based
-/// Disentangled Pose Network", ICCV 2019): rotation from PnP on the dense
-/// correspondences, translation from the network's own head, which
-/// estimates the depth better than PnP on a map that is slightly too
-/// small or too large. PnP's rotation is only taken when its translation's
-/// depth agrees with the network's within `tolerance` (relative): a map
+/// A network's pose and PnP's on its dense correspondences, combined as
+/// CDPN (Li, Wang and Ji, "CDPN: Coordinates-Based Disentangled Pose
+/// Network", ICCV 2019) splits them: the rotation from PnP, which fits
+/// every correspondence, and the translation from both, the mean of the
+/// network's (which estimates depth well from the box) and PnP's, two
+/// estimates with largely separate errors. They are combined only when
+/// PnP's depth is within `tolerance` (relative) of the network's: a map
 /// whose scale is badly off (a network hedging towards the object's mean
 /// shrinks it, and PnP then puts the object too near) gives no usable
-/// rotation either, and the network's whole pose is kept. So is it without
-/// a PnP pose, or when either depth is not a positive finite number.
+/// rotation either, and the network's pose is kept. So is it without a
+/// PnP pose, or when either depth is not a positive finite number.
 #[must_use]
 pub fn fuse(network: &RigidPose, pnp: Option<&RigidPose>, tolerance: f32) -> RigidPose {
     let Some(pnp) = pnp else { return *network };
     let (zn, zp) = (network.translation[2], pnp.translation[2]);
     let positive = |z: f32| z.is_finite() && z > 0.0;
     if positive(zn) && positive(zp) && (zp / zn - 1.0).abs() <= tolerance {
-        RigidPose { rotation: pnp.rotation, translation: network.translation }
+        // Halved first, so two finite translations give a finite mean.
+        let (a, b) = (network.translation, pnp.translation);
+        RigidPose { rotation: pnp.rotation, translation: [0, 1, 2].map(|k| 0.5 * a[k] + 0.5 * b[k]) }
     } else {
         *network
     }
@@ -867,15 +870,17 @@ mod tests {
     }
 
     #[test]
-    fn fuse_takes_pnp_rotation_only_when_the_depths_agree() {
+    fn fuse_combines_only_when_the_depths_agree() {
         let network = truth(0.1, -0.2, 0.3, [0.1, -0.05, 3.0]);
         let pnp = truth(0.15, -0.25, 0.2, [0.12, -0.02, 3.2]);
-        let split = RigidPose { rotation: pnp.rotation, translation: network.translation };
-        // 3.2 / 3.0 is 6.7 % deeper.
-        assert_eq!(fuse(&network, Some(&pnp), 0.10), split);
+        // 3.2 / 3.0 is 6.7 % deeper: PnP's rotation, the mean translation.
+        let combined = fuse(&network, Some(&pnp), 0.10);
+        assert_eq!(combined.rotation, pnp.rotation);
+        let mean = [0.11, -0.035, 3.1];
+        assert!(combined.translation.iter().zip(mean).all(|(t, m)| (t - m).abs() < 1e-6), "{combined:?}");
         assert_eq!(fuse(&network, Some(&pnp), 0.05), network);
         let near = RigidPose { translation: [0.12, -0.02, 2.8], ..pnp };
-        assert_eq!(fuse(&network, Some(&near), 0.10), split);
+        assert_eq!(fuse(&network, Some(&near), 0.10).rotation, pnp.rotation);
         assert_eq!(fuse(&network, Some(&near), 0.06), network);
         assert_eq!(fuse(&network, None, 0.10), network);
         for z in [0.0, -3.0, f32::NAN, f32::INFINITY] {

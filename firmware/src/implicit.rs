@@ -23,9 +23,10 @@
 //!    [`implicit::correspondences`] then RANSAC EPnP with Gauss–Newton
 //!    refinement ([`pnp::ransac`]), inliers within one output cell, as
 //!    `orbpose eval-implicit` scores it;
-//! 6. **fuse**: EPnP's rotation with the network's translation where the
-//!    two depths agree ([`pnp::fuse`], CDPN's split), else the network's
-//!    pose: the estimate `orbpose eval-implicit` reports as `fused`.
+//! 6. **fuse**: where the two depths agree ([`pnp::fuse`], CDPN's split),
+//!    EPnP's rotation with the mean of the two translations, else the
+//!    network's pose: the estimate `orbpose eval-implicit` reports as
+//!    `fused`.
 //!
 //! and condenses what came out into an [`ImplicitReport`], with the
 //! instructions each stage took. Equal reports on the host and a board
@@ -390,7 +391,7 @@ pub struct ImplicitReport {
 /// [`ImplicitError::Model`] for a blob that does not validate or was
 /// exported for another description.
 pub fn validate<'b>(blob: &'b [u8], arena: &mut [i8]) -> Result<ValidatedModel<'b>, ImplicitError> {
-    let hash = blob::parse_header(blob)?.arch_hash;
+    let hash = blob::arch_hash(blob)?;
     let variant = POSE_HASHES.iter().position(|&h| h == hash).and_then(|i| POSE_VARIANTS.get(i));
     let arch = variant.ok_or(ImplicitError::Model(ModelError::ArchHash))?;
     Ok(ValidatedModel::new(arch, blob, arena)?)
@@ -645,11 +646,18 @@ mod tests {
         assert_eq!(first.counts, StageCounts { detect: 1, crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1 });
         assert_eq!((first.source, first.roi), (RoiSource::Scene, scene.roi));
         assert!(first.correspondences <= POINTS);
-        // Fused: the network's translation, and its rotation or EPnP's.
+        // Fused: the network's pose, or EPnP's rotation with a translation
+        // between the two.
         let (network, fused) = (first.network.unwrap(), first.fused.unwrap());
-        assert_eq!(fused.translation, network.translation);
-        let epnp_rotation = first.epnp.map(|s| s.pose.rotation).ok();
-        assert!(fused.rotation == network.rotation || Some(fused.rotation) == epnp_rotation);
+        if fused != network {
+            let epnp = first.epnp.unwrap().pose;
+            assert_eq!(fused.rotation, epnp.rotation);
+            for k in 0..3 {
+                let (lo, hi) =
+                    (network.translation[k].min(epnp.translation[k]), network.translation[k].max(epnp.translation[k]));
+                assert!((lo..=hi).contains(&fused.translation[k]), "{fused:?}");
+            }
+        }
         // The same scene gives the same report; another class does not.
         let again = run(None, &model, &scene, host.buffers(), || 0).unwrap();
         assert_eq!(ImplicitReport { counts: first.counts, ..again }, first);

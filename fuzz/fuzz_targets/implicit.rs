@@ -3,7 +3,7 @@
 //! every map byte is input-derived. The 9D-to-SO(3) projection, the SITE
 //! pose decode, the ROI crop (any box, any image size, sometimes the wrong
 //! length), the correspondences and RANSAC EPnP on arbitrary int8 maps,
-//! and the detector's peak decode. Nothing may panic or overflow; a
+//! EPnP's pose fused with the decoded one, and the detector's peak decode. Nothing may panic or overflow; a
 //! refused crop leaves its output untouched; whatever is accepted is
 //! well-formed (a rotation, a finite pose in front of the camera, sorted
 //! detections above the threshold).
@@ -14,7 +14,7 @@ use libfuzzer_sys::fuzz_target;
 use orbpose_core::model::implicit::{
     Detection, DetectorMaps, MAX_DETECTIONS, Maps, OBJECTS, correspondences, decode_pose, detections,
 };
-use orbpose_core::pnp::{Correspondence, RansacConfig, ransac};
+use orbpose_core::pnp::{Correspondence, RansacConfig, fuse, ransac};
 use orbpose_core::pose::{Camera, Mat3, RigidPose};
 use orbpose_core::roi::{Roi, crop_bilinear};
 use orbpose_core::rotation::{from_nine, orthonormality, special_orthogonalize};
@@ -62,8 +62,9 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
 
     let rt: [f32; 12] = u.arbitrary()?;
     let (box_roi, cam, diameter) = (roi(u)?, camera(u)?, u.arbitrary::<f32>()?);
-    if let Ok(pose) = decode_pose(&rt, &box_roi, &cam, diameter) {
-        assert_pose(&pose);
+    let network = decode_pose(&rt, &box_roi, &cam, diameter);
+    if let Ok(pose) = &network {
+        assert_pose(pose);
         assert!(pose.translation[2] > 0.0, "{pose:?}");
     }
 
@@ -104,6 +105,10 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
         if let Ok(solution) = ransac(points, &camera(u)?, &config, &mut inliers) {
             assert_pose(&solution.pose);
             assert!(solution.inliers <= n && solution.inliers == inliers.iter().filter(|&&b| b).count());
+            // The two combined, at any tolerance, are a pose too.
+            if let Ok(pose) = &network {
+                assert_pose(&fuse(pose, Some(&solution.pose), u.arbitrary()?));
+            }
         }
     }
 

@@ -75,8 +75,9 @@ pub struct InstanceResult {
     /// EPnP + RANSAC + refinement on the predicted correspondences, if it
     /// found a pose.
     pub epnp: Option<RigidPose>,
-    /// The two combined ([`pnp::fuse`]): EPnP's rotation with the network's
-    /// translation where their depths agree, else the network's pose.
+    /// The two combined ([`pnp::fuse`]): EPnP's rotation with the mean of
+    /// the two translations where their depths agree, else the network's
+    /// pose.
     pub fused: Option<RigidPose>,
     /// Cells the mask head marks (the EPnP correspondences).
     pub correspondences: usize,
