@@ -5,6 +5,8 @@
 # their manifests and evaluations into weights/blobs/.
 #
 #   WORK             scratch folder (default /tmp/orbpose-implicit)
+#   MODEL            pose network description (default implicit-pose-deep:
+#                    the shipped one; implicit-pose for the shallower one)
 #   SCENES           training scenes (default 3000)
 #   POSE_EPOCHS      pose epochs at the base rate 1e-3 (default 8)
 #   SETTLE_EPOCHS    further pose epochs at SETTLE_LR (default 3: the
@@ -12,8 +14,8 @@
 #   SETTLE_LR        their base rate (default 2.5e-4: the schedule's x0.8
 #                    every 7 epochs makes it 2e-4 from epoch 8)
 #   REFINE_EPOCHS    further pose epochs at SETTLE_LR with REFINE_WEIGHTS
-#                    (default 30: the shipped weights are the mean of the
-#                    last AVERAGE of them)
+#                    (default 13: the shipped weights are the mean of the
+#                    last AVERAGE of them, epochs 21-24)
 #   REFINE_WEIGHTS   their loss weights, segmentation,implicit,keypoints,pose
 #                    (default 1,1,0.05,0.05: L_i at 1, see README)
 #   AVERAGE          epochs averaged into the shipped checkpoint (default 4)
@@ -29,11 +31,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 work=${WORK:-/tmp/orbpose-implicit}
+model=${MODEL:-implicit-pose-deep}
 scenes=${SCENES:-3000}
 pose_epochs=${POSE_EPOCHS:-8}
 settle_epochs=${SETTLE_EPOCHS:-3}
 settle_lr=${SETTLE_LR:-2.5e-4}
-refine_epochs=${REFINE_EPOCHS:-30}
+refine_epochs=${REFINE_EPOCHS:-13}
 refine_weights=${REFINE_WEIGHTS:-1,1,0.05,0.05}
 average=${AVERAGE:-4}
 detect_epochs=${DETECT_EPOCHS:-15}
@@ -55,16 +58,16 @@ gt=(--regions 16 --downscale 4 --quiet)
 # The paper's loss weights (the defaults) at 1e-3, then at 2e-4: at 1e-3 the
 # pose swung from epoch to epoch (int8 single-object ADD 25.0 % after epoch
 # 8, 16.3 % after 10); at 2e-4 every epoch improved it.
-"${orbpose[@]}" train --stage implicit-pose --data "$work/train" "${fusion[@]}" --epochs "$pose_epochs" \
+"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" --epochs "$pose_epochs" \
     --out "$work/pose.safetensors" --resume
-"${orbpose[@]}" train --stage implicit-pose --data "$work/train" "${fusion[@]}" \
+"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" \
     --epochs $((pose_epochs + settle_epochs)) --lr "$settle_lr" --out "$work/pose.safetensors" --resume
 # Then L_i at weight 1: from epoch 11, one epoch each way, it gave float
 # single-object ADD 53.0 % against 47.0 % and an XYZ map 129 mm off against
 # 143 mm. The pose still wanders from epoch to epoch (46 % to 60 %), so the
 # shipped checkpoint is the mean of the last epochs' weights.
 last=$((pose_epochs + settle_epochs + refine_epochs))
-"${orbpose[@]}" train --stage implicit-pose --data "$work/train" "${fusion[@]}" \
+"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" \
     --epochs "$last" --lr "$settle_lr" --loss-weights "$refine_weights" \
     --out "$work/pose.safetensors" --resume --keep-epochs
 kept=()
@@ -79,9 +82,9 @@ cp "$work/pose-mean.safetensors" "$ckpt/implicit-pose.safetensors"
 cp "$work/pose-mean.json" "$ckpt/implicit-pose.json"
 cp "$work/detect.safetensors" "$ckpt/implicit-detect.safetensors"
 cp "$work/detect.json" "$ckpt/implicit-detect.json"
-for net in pose detect; do
-    "${orbpose[@]}" quantize --model "implicit-$net" --checkpoint "$ckpt/implicit-$net.safetensors" \
-        --calibration "$work/train" "${fusion[@]}" --out "weights/blobs/implicit-$net.blob"
+for net in "$model:pose" implicit-detect:detect; do
+    "${orbpose[@]}" quantize --model "${net%%:*}" --checkpoint "$ckpt/implicit-${net#*:}.safetensors" \
+        --calibration "$work/train" "${fusion[@]}" --out "weights/blobs/implicit-${net#*:}.blob"
 done
 
 blob=(--blob weights/blobs/implicit-pose.blob "${fusion[@]}")
