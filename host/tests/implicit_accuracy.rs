@@ -58,11 +58,11 @@ fn shipped_blob() -> AlignedBlob {
     AlignedBlob::new(&std::fs::read(weights("blobs/implicit-pose.blob")).expect("the shipped blob"))
 }
 
-/// The pose variant the shipped blob was exported for (its checkpoint is
-/// of the same).
-fn shipped_arch() -> &'static Arch {
-    let header = orbpose_core::model::blob::parse_header(shipped_blob().bytes()).expect("a blob header");
-    orbpose_core::model::find(header.arch_hash).expect("a known description")
+/// The pose variant `blob` was exported for (the shipped checkpoint is of
+/// the same).
+fn arch_of(blob: &AlignedBlob) -> &'static Arch {
+    let hash = orbpose_core::model::blob::arch_hash(blob.bytes()).expect("a blob header");
+    orbpose_core::model::find(hash).expect("a known description")
 }
 
 fn int8_results() -> &'static Vec<InstanceResult> {
@@ -70,7 +70,7 @@ fn int8_results() -> &'static Vec<InstanceResult> {
     RESULTS.get_or_init(|| {
         let (set, images) = render();
         let blob = shipped_blob();
-        let arch = shipped_arch();
+        let arch = arch_of(&blob);
         evaluate(set, images, &Predictor::Int8 { arch, blob: &blob }, MIN_VISIBLE, None).expect("int8 evaluation")
     })
 }
@@ -101,7 +101,7 @@ fn mean_add_mm(
 #[test]
 fn int8_tracks_its_float_checkpoint() {
     let (set, images) = render();
-    let name = orbpose_host::inspect::name_of(shipped_arch()).expect("a named description");
+    let name = orbpose_host::inspect::name_of(arch_of(&shipped_blob())).expect("a named description");
     let net = load_float(name, &weights("checkpoints/implicit-pose.safetensors")).expect("checkpoint");
     let float = evaluate(set, images, &Predictor::Float(&net), MIN_VISIBLE, None).expect("float evaluation");
     let int8 = int8_results();
