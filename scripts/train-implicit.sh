@@ -14,8 +14,8 @@
 #   SETTLE_LR        their base rate (default 2.5e-4: the schedule's x0.8
 #                    every 7 epochs makes it 2e-4 from epoch 8)
 #   REFINE_EPOCHS    further pose epochs at SETTLE_LR with REFINE_WEIGHTS
-#                    (default 13: the shipped weights are the mean of the
-#                    last AVERAGE of them, epochs 21-24)
+#                    (default 16: the shipped weights are the mean of the
+#                    last AVERAGE of them, epochs 24-27)
 #   REFINE_WEIGHTS   their loss weights, segmentation,implicit,keypoints,pose
 #                    (default 1,1,0.05,0.05: L_i at 1, see README)
 #   AVERAGE          epochs averaged into the shipped checkpoint (default 4)
@@ -36,7 +36,7 @@ scenes=${SCENES:-3000}
 pose_epochs=${POSE_EPOCHS:-8}
 settle_epochs=${SETTLE_EPOCHS:-3}
 settle_lr=${SETTLE_LR:-2.5e-4}
-refine_epochs=${REFINE_EPOCHS:-13}
+refine_epochs=${REFINE_EPOCHS:-16}
 refine_weights=${REFINE_WEIGHTS:-1,1,0.05,0.05}
 average=${AVERAGE:-4}
 detect_epochs=${DETECT_EPOCHS:-15}
