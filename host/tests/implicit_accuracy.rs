@@ -23,7 +23,7 @@ use std::sync::OnceLock;
 use orbpose_core::model::Arch;
 use orbpose_core::pose::RigidPose;
 use orbpose_host::eval::add;
-use orbpose_host::eval::pipeline::load_float;
+use orbpose_host::eval::pipeline::{blob_arch, load_float};
 use orbpose_host::implicit::data::GtSet;
 use orbpose_host::implicit::eval::{InstanceResult, Predictor, evaluate, report};
 use orbpose_host::parity::AlignedBlob;
@@ -61,8 +61,7 @@ fn shipped_blob() -> AlignedBlob {
 /// The pose variant `blob` was exported for (the shipped checkpoint is of
 /// the same).
 fn arch_of(blob: &AlignedBlob) -> &'static Arch {
-    let hash = orbpose_core::model::blob::arch_hash(blob.bytes()).expect("a blob header");
-    orbpose_core::model::find(hash).expect("a known description")
+    blob_arch(blob, "implicit-pose").expect("a known description")
 }
 
 fn int8_results() -> &'static Vec<InstanceResult> {

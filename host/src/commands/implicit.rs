@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use serde_json::{Value, json};
 
-use crate::eval::pipeline::{PoseInputArgs, load_float};
+use crate::eval::pipeline::{PoseInputArgs, blob_arch, load_float};
 use crate::implicit::data::GtSet;
 use crate::implicit::detect;
 use crate::implicit::eval::{Predictor, evaluate, report};
@@ -58,8 +58,7 @@ pub fn inputs(set: &GtSet, pose_input: &PoseInputArgs) -> Result<Vec<Vec<u8>>, S
 fn read_blob(path: &std::path::Path) -> Result<(AlignedBlob, &'static orbpose_core::model::Arch), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let blob = AlignedBlob::new(&bytes);
-    let header = orbpose_core::model::blob::parse_header(blob.bytes()).map_err(|e| format!("blob refused: {e}"))?;
-    let arch = orbpose_core::model::find(header.arch_hash).ok_or("the blob is for no known description")?;
+    let arch = blob_arch(&blob, "implicit")?;
     Ok((blob, arch))
 }
 

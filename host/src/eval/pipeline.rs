@@ -253,11 +253,14 @@ pub fn load_float(name: &str, path: &Path) -> Result<FloatNet, String> {
         .map_err(|e| format!("cannot load {name} checkpoint {}: {e}", path.display()))
 }
 
-/// The known description a blob was exported for.
-fn blob_arch(blob: &AlignedBlob, what: &str) -> Result<&'static Arch, String> {
-    let header = blob::parse_header(blob.bytes()).map_err(|e| format!("{what} blob refused: {e}"))?;
-    model::find(header.arch_hash)
-        .ok_or_else(|| format!("{what} blob is for an unknown architecture (hash {:016x})", header.arch_hash))
+/// The known description a blob (`what`, for the messages) was exported
+/// for, from its checked header (validation checks the rest).
+///
+/// # Errors
+/// A refused header or an unknown description.
+pub fn blob_arch(blob: &AlignedBlob, what: &str) -> Result<&'static Arch, String> {
+    let hash = blob::arch_hash(blob.bytes()).map_err(|e| format!("{what} blob refused: {e}"))?;
+    model::find(hash).ok_or_else(|| format!("{what} blob is for an unknown architecture (hash {hash:016x})"))
 }
 
 /// The int8 pipeline: blobs run by the core.
