@@ -157,9 +157,9 @@ pub fn refit_heads(a: &RefitHeadsArgs) -> Result<(), String> {
             b.map(|(x, _)| x).map_err(candle_core::Error::Msg)
         });
         let n = net.precise_batch_norm(&varmap, inputs).map_err(|e| format!("precise BN: {e}"))?;
-        (train::head::refit_net(arch, &net, &varmap, batches(), &a.out)?, Some(n))
+        (train::head::refit_net(arch, &net, &varmap, batches, &a.out)?, Some(n))
     } else {
-        (train::head::refit(arch, &a.checkpoint, batches(), &a.out)?, None)
+        (train::head::refit(arch, &a.checkpoint, batches, &a.out)?, None)
     };
     write_sidecar(Some(&a.checkpoint), &a.out, |sidecar| {
         sidecar["refit_heads"] = serde_json::json!({

@@ -57,13 +57,12 @@ fn head(arch: &Arch, o: usize) -> Result<usize> {
 /// `checkpoint` on `batches` (network input `[n, 3, h, w]` and the
 /// regression targets of each pair, as in training: `[x / xy_m, y / xy_m,
 /// (z − z_offset_m) / z_m]`), running the network as at inference, and
-/// writes it to `out`.
-pub fn refit(
-    arch: &Arch,
-    checkpoint: &Path,
-    batches: impl IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
-    out: &Path,
-) -> Result<HeadReport> {
+/// writes it to `out`. `batches` is called twice: to fit, and to measure
+/// the re-centred network on the same pairs.
+pub fn refit<I>(arch: &Arch, checkpoint: &Path, batches: impl Fn() -> I, out: &Path) -> Result<HeadReport>
+where
+    I: IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
+{
     // A description without the two heads is refused before the
     // checkpoint is read (whatever network it holds).
     let _ = (head(arch, XY_OUTPUT)?, head(arch, Z_OUTPUT)?);
@@ -71,21 +70,12 @@ pub fn refit(
     refit_net(arch, &net, &varmap, batches, out)
 }
 
-/// [`refit`] on a network already loaded (`net` and its `varmap`, which
-/// the new biases are written into), e.g. one whose batch norms
-/// [`FloatNet::precise_batch_norm`] has just measured.
-///
-/// # Errors
-/// As [`refit`].
-pub fn refit_net(
-    arch: &Arch,
-    net: &FloatNet,
-    varmap: &VarMap,
-    batches: impl IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
-    out: &Path,
-) -> Result<HeadReport> {
-    let device = Device::Cpu;
-    let (xy, z) = (head(arch, XY_OUTPUT)?, head(arch, Z_OUTPUT)?);
+/// Each pair's error (prediction − truth) of the three regression targets,
+/// the network run as at inference.
+fn errors<I>(arch: &Arch, net: &FloatNet, batches: I) -> Result<Vec<[f64; 3]>>
+where
+    I: IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
+{
     let mut errors: Vec<[f64; 3]> = Vec::new();
     for batch in batches {
         let (x, truth) = batch?;
@@ -101,21 +91,46 @@ pub fn refit_net(
             errors.push([0, 1, 2].map(|a| f64::from(p[a]) - f64::from(t[a])));
         }
     }
-    let n = errors.len();
-    if n == 0 {
+    if errors.is_empty() {
         return Err("no pairs to fit the heads on".into());
     }
-    let mut bias = [0.0; 3];
+    Ok(errors)
+}
+
+/// The mean and the root-mean-square of `errors`, per target.
+fn moments(errors: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    let n = errors.len() as f64;
+    let mut mean = [0.0; 3];
     let mut square = [0.0; 3];
-    for e in &errors {
+    for e in errors {
         for a in 0..3 {
-            bias[a] += e[a] / n as f64;
-            square[a] += e[a] * e[a] / n as f64;
+            mean[a] += e[a] / n;
+            square[a] += e[a] * e[a] / n;
         }
     }
-    let rms = square.map(f64::sqrt);
-    // Removing the mean leaves the spread: rms² − mean².
-    let rms_after = [0, 1, 2].map(|a| (square[a] - bias[a] * bias[a]).max(0.0).sqrt());
+    (mean, square.map(f64::sqrt))
+}
+
+/// [`refit`] on a network already loaded (`net` and its `varmap`, which
+/// the new biases are written into), e.g. one whose batch norms
+/// [`FloatNet::precise_batch_norm`] has just measured.
+///
+/// # Errors
+/// As [`refit`].
+pub fn refit_net<I>(
+    arch: &Arch,
+    net: &FloatNet,
+    varmap: &VarMap,
+    batches: impl Fn() -> I,
+    out: &Path,
+) -> Result<HeadReport>
+where
+    I: IntoIterator<Item = Result<(Tensor, Vec<[f32; 3]>)>>,
+{
+    let device = Device::Cpu;
+    let (xy, z) = (head(arch, XY_OUTPUT)?, head(arch, Z_OUTPUT)?);
+    let before = errors(arch, net, batches())?;
+    let (bias, rms) = moments(&before);
 
     let vars = varmap.data().lock().map_err(|_| "var map poisoned".to_string())?;
     for (layer, axes) in [(xy, &[0usize, 1][..]), (z, &[2][..])] {
@@ -129,8 +144,15 @@ pub fn refit_net(
         c(slot.set(&c(Tensor::from_vec(new, old.len(), &device))?))?;
     }
     drop(vars);
+    // Measured again with the new biases (the variables the network reads),
+    // not derived from the first pass.
+    let after = errors(arch, net, batches())?;
+    if after.len() != before.len() {
+        return Err(format!("the second pass over the pairs gave {} pairs, the first {}", after.len(), before.len()));
+    }
+    let (bias_after, rms_after) = moments(&after);
     c(net.save(varmap, out))?;
-    Ok(HeadReport { pairs: n, bias: [bias, [0.0; 3]], rms: [rms, rms_after] })
+    Ok(HeadReport { pairs: before.len(), bias: [bias, bias_after], rms: [rms, rms_after] })
 }
 
 #[cfg(test)]
@@ -173,10 +195,13 @@ mod tests {
             batches.push((x, truth));
         }
         let out = dir.path().join("refit.safetensors");
-        let report = refit(arch, &ck, batches.clone().into_iter().map(Ok), &out).unwrap();
+        let report = refit(arch, &ck, || batches.clone().into_iter().map(Ok), &out).unwrap();
         assert_eq!(report.pairs, 24);
-        for ((bias, offset), rms) in report.bias[0].iter().zip(offsets).zip(report.rms[1]) {
-            assert!((bias - f64::from(offset)).abs() < 1e-5 && rms < 1e-5, "{report:?}");
+        for (a, &offset) in offsets.iter().enumerate() {
+            let (bias, after) = (report.bias[0][a], report.bias[1][a]);
+            assert!((bias - f64::from(offset)).abs() < 1e-5, "{report:?}");
+            assert!((report.rms[0][a] - f64::from(offset).abs()).abs() < 1e-5, "{report:?}");
+            assert!(after.abs() < 1e-5 && report.rms[1][a] < 1e-5, "{report:?}");
         }
         let (fitted, _) = FloatNet::load(arch, &out, &Device::Cpu).unwrap();
         for (x, truth) in &batches {
@@ -207,15 +232,15 @@ mod tests {
         let ck = dir.path().join("n.safetensors");
         FloatNet::new(arch, &varmap, 3, &Device::Cpu).unwrap().save(&varmap, &ck).unwrap();
         let out = dir.path().join("o.safetensors");
-        let err = refit(arch, &ck, std::iter::empty(), &out).unwrap_err();
+        let err = refit(arch, &ck, std::iter::empty, &out).unwrap_err();
         assert!(err.contains("no pairs"), "{err}");
         let s = arch.shape(0);
         let x = Tensor::zeros((2, s.c, s.h, s.w), candle_core::DType::F32, &Device::Cpu).unwrap();
-        let err = refit(arch, &ck, [Ok((x, vec![[0.0; 3]; 3]))], &out).unwrap_err();
+        let err = refit(arch, &ck, || [Ok((x.clone(), vec![[0.0; 3]; 3]))], &out).unwrap_err();
         assert!(err.contains("targets"), "{err}");
         assert!(!out.exists());
         let fusion = arch_by_name("vipe-fusion").unwrap();
-        let err = refit(fusion, &ck, std::iter::empty(), &out).unwrap_err();
+        let err = refit(fusion, &ck, std::iter::empty, &out).unwrap_err();
         assert!(err.contains("output"), "{err}");
     }
 }
