@@ -14,11 +14,16 @@
 #   SETTLE_LR        their base rate (default 2.5e-4: the schedule's x0.8
 #                    every 7 epochs makes it 2e-4 from epoch 8)
 #   REFINE_EPOCHS    further pose epochs at SETTLE_LR with REFINE_WEIGHTS
-#                    (default 16: the shipped weights are the mean of the
-#                    last AVERAGE of them, epochs 24-27)
+#                    (default 16, to epoch 27; the mean of the last AVERAGE
+#                    of them, epochs 24-27, starts the fine-tune)
 #   REFINE_WEIGHTS   their loss weights, segmentation,implicit,keypoints,pose
 #                    (default 1,1,0.05,0.05: L_i at 1, see README)
-#   AVERAGE          epochs averaged into the shipped checkpoint (default 4)
+#   FINETUNE_EPOCHS  epochs of a fresh run from that mean, same weights
+#                    (default 12: the shipped weights are the mean of its
+#                    last AVERAGE epochs, 9-12)
+#   FINETUNE_LR      its base rate (default 1.28e-4, where the refinement
+#                    ended; x0.8 after 7 epochs)
+#   AVERAGE          epochs averaged into each mean (default 4)
 #   DETECT_EPOCHS    detector epochs at 1e-3 (default 15: the shipped
 #                    weights)
 #
@@ -38,6 +43,8 @@ settle_epochs=${SETTLE_EPOCHS:-3}
 settle_lr=${SETTLE_LR:-2.5e-4}
 refine_epochs=${REFINE_EPOCHS:-16}
 refine_weights=${REFINE_WEIGHTS:-1,1,0.05,0.05}
+finetune_epochs=${FINETUNE_EPOCHS:-12}
+finetune_lr=${FINETUNE_LR:-1.28e-4}
 average=${AVERAGE:-4}
 detect_epochs=${DETECT_EPOCHS:-15}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
@@ -70,16 +77,26 @@ last=$((pose_epochs + settle_epochs + refine_epochs))
 "${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" \
     --epochs "$last" --lr "$settle_lr" --loss-weights "$refine_weights" \
     --out "$work/pose.safetensors" --resume --keep-epochs
-kept=()
-for e in $(seq $((last - average + 1)) "$last"); do kept+=("$(printf '%s/pose.e%02d.safetensors' "$work" "$e")"); done
+last_epochs() { # STEM LAST: the checkpoints of the last $average epochs to LAST
+    for e in $(seq $(($2 - average + 1)) "$2"); do printf '%s.e%02d.safetensors\n' "$1" "$e"; done
+}
+mapfile -t kept < <(last_epochs "$work/pose" "$last")
 "${orbpose[@]}" average --out "$work/pose-mean.safetensors" "${kept[@]}"
+# A fresh run from that mean (Adam's moments restarted, shuffling seed 5):
+# the selection set's fused pose rose from 86.0 / 39.4 % (single / multi)
+# to 86.3 / 41.6 % for the mean of its epochs 9-12 (README).
+"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" \
+    --init "$work/pose-mean.safetensors" --epochs "$finetune_epochs" --lr "$finetune_lr" \
+    --loss-weights "$refine_weights" --seed 5 --out "$work/finetune.safetensors" --resume --keep-epochs
+mapfile -t kept < <(last_epochs "$work/finetune" "$finetune_epochs")
+"${orbpose[@]}" average --out "$work/finetune-mean.safetensors" "${kept[@]}"
 "${orbpose[@]}" train --stage implicit-detect --data "$work/train" "${fusion[@]}" --epochs "$detect_epochs" \
     --out "$work/detect.safetensors" --resume
 
 # The float checkpoints ship beside the blobs, with their sidecars (options,
 # per-epoch losses, last command).
-cp "$work/pose-mean.safetensors" "$ckpt/implicit-pose.safetensors"
-cp "$work/pose-mean.json" "$ckpt/implicit-pose.json"
+cp "$work/finetune-mean.safetensors" "$ckpt/implicit-pose.safetensors"
+cp "$work/finetune-mean.json" "$ckpt/implicit-pose.json"
 cp "$work/detect.safetensors" "$ckpt/implicit-detect.safetensors"
 cp "$work/detect.json" "$ckpt/implicit-detect.json"
 for net in "$model:pose" implicit-detect:detect; do
