@@ -13,6 +13,15 @@ declare -A board_of=([thumbv7em-none-eabihf]=qemu-m7 [riscv32imac-unknown-none-e
 # The firmware is built where the QEMU tests build it, so they reuse it.
 firmware_target_dir="$PWD/target/qemu"
 
+# clippy-driver is rustc with clippy's lints added: set as cargo's workspace
+# wrapper it lints every workspace crate it compiles and still emits the real
+# artifacts. `cargo clippy` does the same in check mode, so a clippy step
+# followed by a build compiles every crate twice; `linted cargo build|test`
+# lints (-D warnings) and builds in one pass. The QEMU tests' nested firmware
+# builds inherit the wrapper, so they reuse the linted firmware build.
+clippy_driver="$(rustc --print sysroot)/bin/clippy-driver"
+linted() { RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS=-Dwarnings "$@"; }
+
 started=$(date +%s)
 step() { printf '\n==> [%4ss] %s\n' "$(($(date +%s) - started))" "$*"; }
 
@@ -23,17 +32,15 @@ step "format"
 cargo fmt --all --check
 cargo fmt --manifest-path fuzz/Cargo.toml --check
 
-step "clippy (host, all targets)"
-cargo clippy --locked --workspace --all-targets -- -D warnings
-
 for target in "${embedded_targets[@]}"; do
     board=${board_of[$target]}
-    step "core is no_std + no alloc on $target; firmware $board links with no allocator"
-    cargo clippy --locked -p orbpose-core --target "$target" -- -D warnings
-    CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-firmware \
-        --features "$board" --bins --target "$target" -- -D warnings
-    CARGO_TARGET_DIR="$firmware_target_dir" cargo build --locked --release -p orbpose-firmware \
-        --features "$board" --bin "$board" --target "$target"
+    step "core is no_std + no alloc on $target; firmware $board links with no allocator (clippy)"
+    # Core alone (no features) in the firmware's target directory and
+    # profile, so that both share their dependencies' builds.
+    CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-core \
+        --target "$target" -- -D warnings
+    CARGO_TARGET_DIR="$firmware_target_dir" linted cargo build --locked --release -p orbpose-firmware \
+        --features "$board" --bins --target "$target"
 done
 
 # The real boards: built and linted, never run (boards/*/README.md). Each is
@@ -45,13 +52,12 @@ llvm_size="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/^host: /
 declare -A board_elf=([stm32h743]=thumbv7em-none-eabihf/release/orbpose-stm32h743
                       [esp32p4]=riscv32imafc-unknown-none-elf/release/orbpose-esp32p4)
 for b in stm32h743 esp32p4; do
-    step "real board $b: format, clippy, release build (not run), section sizes"
+    step "real board $b: format, release build with clippy (not run), section sizes"
     (
         cd "boards/$b"
         export CARGO_TARGET_DIR="$boards_target_dir"
         cargo fmt --check
-        cargo clippy --locked --release -- -D warnings
-        cargo build --locked --release
+        linted cargo build --locked --release
     )
     python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
 done
@@ -59,14 +65,14 @@ done
 step "rustdoc"
 RUSTDOCFLAGS="-D warnings" cargo doc --locked --workspace --no-deps
 
-step "tests (unit, property, conformance, blob, int8-vs-float parity; figures shown)"
-cargo test --locked --workspace --exclude orbpose-tests -- --show-output
+step "host: build with clippy (all crates, tests and bins), then tests (unit, property, conformance, blob, int8-vs-float parity; figures shown)"
+linted cargo test --locked --workspace --exclude orbpose-tests -- --show-output
 
 step "tests: host-vs-QEMU parity (prints each board's instruction count)"
 # --workspace keeps the feature set of the step above (core's dev-dependencies
 # turn on getrandom's std, which candle and the host crate see); `-p
 # orbpose-tests` alone resolves features afresh and rebuilds them (~110 s).
-cargo test --locked --workspace --test qemu --test report -- --nocapture
+linted cargo test --locked --workspace --test qemu --test report -- --nocapture
 
 step "fuzz (${fuzz_seconds}s per target)"
 # Seed the blob target with a real exported blob, truncated and bit-flipped.
