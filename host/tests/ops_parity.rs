@@ -121,16 +121,18 @@ fn argmax_agreement(a: &[f32], b: &[f32], c: usize) -> f64 {
 #[test]
 fn implicit_pose_networks_int8_match_float() {
     use orbpose_core::model::implicit::{
-        BOX_OUTPUT, DETECTOR, HEATMAP_OUTPUT, MASK_OUTPUT, POSE, POSE_BILINEAR, POSE_PLAIN_RT, RT_OUTPUT, SRM_OUTPUT,
-        XYZ_OUTPUT,
+        BOX_OUTPUT, DETECTOR, HEATMAP_OUTPUT, MASK_OUTPUT, POSE, POSE_BILINEAR, POSE_DEEP, POSE_PLAIN_RT, RT_OUTPUT,
+        SRM_OUTPUT, XYZ_OUTPUT,
     };
-    // Random weights through up to 48 layers: the SQNR falls from 41 dB
+    // Random weights through up to 51 layers: the SQNR falls from 41 dB
     // after the first layer to about 13 dB at the last (printed; VIPE's
     // 33-layer pose net ends near 16 dB). A wrong operator, neighbour or
     // channel order gives under 5 dB.
     const MIN_OUTPUT_SQNR_DB: f64 = 10.0;
     const MIN_SRM_AGREEMENT: f64 = 0.8;
-    for (arch, seed) in [(&POSE, 41), (&POSE_BILINEAR, 42), (&POSE_PLAIN_RT, 43), (&DETECTOR, 44)] {
+    // The shipped network (deep) too: its DP-PnP head's 32-channel 32×32
+    // convolutions are the shape candle 0.9.2 got wrong (float/conv.rs).
+    for (arch, seed) in [(&POSE, 41), (&POSE_BILINEAR, 42), (&POSE_PLAIN_RT, 43), (&POSE_DEEP, 45), (&DETECTOR, 44)] {
         let cmp = compare_seeded(arch, seed);
         println!("{} ({} layers):", arch.name(), arch.layer_count());
         for (i, l) in arch.layers().iter().enumerate() {

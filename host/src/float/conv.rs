@@ -201,6 +201,66 @@ mod tests {
         t.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap()
     }
 
+    /// The convolution by its definition (NCHW, zero padding), in f64.
+    fn direct_conv(x: &Tensor, w: &Tensor, p: usize, s: usize, d: usize) -> Vec<f32> {
+        let (b, ci, h, wd) = x.dims4().unwrap();
+        let (co, _, k, _) = w.dims4().unwrap();
+        let (xv, wv) =
+            (x.flatten_all().unwrap().to_vec1::<f32>().unwrap(), w.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+        let (oh, ow) = ((h + 2 * p - d * (k - 1) - 1) / s + 1, (wd + 2 * p - d * (k - 1) - 1) / s + 1);
+        let mut out = Vec::with_capacity(b * co * oh * ow);
+        for n in 0..b {
+            for o in 0..co {
+                for y in 0..oh {
+                    for xo in 0..ow {
+                        let mut acc = 0f64;
+                        for c in 0..ci {
+                            for ky in 0..k {
+                                for kx in 0..k {
+                                    let (iy, ix) =
+                                        ((y * s + ky * d).wrapping_sub(p), (xo * s + kx * d).wrapping_sub(p));
+                                    if iy < h && ix < wd {
+                                        let xi = xv[((n * ci + c) * h + iy) * wd + ix];
+                                        acc += f64::from(xi) * f64::from(wv[((o * ci + c) * k + ky) * k + kx]);
+                                    }
+                                }
+                            }
+                        }
+                        out.push(acc as f32);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Against the definition, not against candle: candle 0.9.2 read an
+    /// NCHW input as if it were NHWC whenever `c_in == h == w` (the two
+    /// layouts' strides coincide there), which broke the DP-PnP head's
+    /// 32-channel 32×32 convolutions while every test that compared with
+    /// candle itself passed. The first cases are that shape.
+    #[test]
+    fn forward_matches_the_definition() {
+        // (c_in, c_out, h, w, k, padding, stride, dilation)
+        for (i, &(ci, co, h, w, k, p, s, d)) in
+            [(8, 4, 8, 8, 3, 1, 2, 1), (6, 3, 6, 6, 3, 1, 1, 1), (5, 4, 9, 7, 3, 2, 2, 2), (3, 2, 8, 8, 1, 0, 1, 1)]
+                .iter()
+                .enumerate()
+        {
+            let x = random(&[2, ci, h, w], 31 + i as u64);
+            let wt = random(&[co, ci, k, k], 300 + i as u64);
+            let want = direct_conv(&x, &wt, p, s, d);
+            for (which, y) in
+                [("conv2d", conv2d(&x, &wt, p, s, d).unwrap()), ("candle", x.conv2d(&wt, p, s, d, 1).unwrap())]
+            {
+                let got = y.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                assert_eq!(got.len(), want.len(), "case {i}: {which}");
+                let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+                assert!(worst < 1e-5, "case {i}: {which} is {worst} off the definition");
+            }
+        }
+    }
+
     #[test]
     fn gradients_match_candle() {
         // (c_in, c_out, h, w, k, padding, stride, dilation)
