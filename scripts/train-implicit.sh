@@ -7,7 +7,11 @@
 #   WORK             scratch folder (default /tmp/orbpose-implicit)
 #   MODEL            pose network description (default implicit-pose-deep:
 #                    the shipped one; implicit-pose for the shallower one)
-#   SCENES           training scenes (default 3000)
+#   SCENES           training scenes of every stage but the last
+#                    (default 3000)
+#   SECOND_SCENES    training scenes of the last stage (default 6000:
+#                    the same seed's scenes are keyed by index, so the
+#                    first SCENES of them are the earlier stages' scenes)
 #   POSE_EPOCHS      pose epochs at the base rate 1e-3 (default 8)
 #   SETTLE_EPOCHS    further pose epochs at SETTLE_LR (default 3: the
 #                    shipped weights)
@@ -23,6 +27,11 @@
 #                    last AVERAGE epochs, 9-12)
 #   FINETUNE_LR      its base rate (default 1.28e-4, where the refinement
 #                    ended; x0.8 after 7 epochs)
+#   SECOND_EPOCHS    epochs of a second fresh run from that run's mean, on
+#                    SECOND_SCENES (default 5: the shipped weights are the
+#                    mean of its last AVERAGE epochs, 2-5)
+#   SECOND_LR        its base rate (default 1.024e-4, where the fine-tune
+#                    ended)
 #   AVERAGE          epochs averaged into each mean (default 4)
 #   DETECT_EPOCHS    detector epochs at 1e-3 (default 15: the shipped
 #                    weights)
@@ -38,6 +47,7 @@ cd "$(dirname "$0")/.."
 work=${WORK:-/tmp/orbpose-implicit}
 model=${MODEL:-implicit-pose-deep}
 scenes=${SCENES:-3000}
+second_scenes=${SECOND_SCENES:-6000}
 pose_epochs=${POSE_EPOCHS:-8}
 settle_epochs=${SETTLE_EPOCHS:-3}
 settle_lr=${SETTLE_LR:-2.5e-4}
@@ -45,16 +55,20 @@ refine_epochs=${REFINE_EPOCHS:-16}
 refine_weights=${REFINE_WEIGHTS:-1,1,0.05,0.05}
 finetune_epochs=${FINETUNE_EPOCHS:-12}
 finetune_lr=${FINETUNE_LR:-1.28e-4}
+second_epochs=${SECOND_EPOCHS:-5}
+second_lr=${SECOND_LR:-1.024e-4}
 average=${AVERAGE:-4}
 detect_epochs=${DETECT_EPOCHS:-15}
 orbpose=(cargo run --release --locked -q -p orbpose-host --bin orbpose --)
 ckpt=weights/checkpoints
 fusion=(--fusion "$ckpt/vipe-fusion.safetensors")
 mkdir -p "$work" weights/blobs
+# Every stage but the last trains on the first $scenes training scenes.
+first=(--data "$work/train" --limit "$scenes")
 
 gt=(--regions 16 --downscale 4 --quiet)
 [ -f "$work/train/manifest.json" ] || "${orbpose[@]}" render --out "$work/train" --split train --seed 1 \
-    --count "$scenes" --objects multi "${gt[@]}"
+    --count "$second_scenes" --objects multi "${gt[@]}"
 [ -f "$work/test-single/manifest.json" ] || "${orbpose[@]}" render --out "$work/test-single" --split test --seed 2 \
     --count 300 --ground-truth "${gt[@]}"
 [ -f "$work/test-multi/manifest.json" ] || "${orbpose[@]}" render --out "$work/test-multi" --split test --seed 2 \
@@ -65,16 +79,16 @@ gt=(--regions 16 --downscale 4 --quiet)
 # The paper's loss weights (the defaults) at 1e-3, then at 2e-4: at 1e-3 the
 # pose swung from epoch to epoch (int8 single-object ADD 25.0 % after epoch
 # 8, 16.3 % after 10); at 2e-4 every epoch improved it.
-"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" --epochs "$pose_epochs" \
+"${orbpose[@]}" train --stage implicit-pose --model "$model" "${first[@]}" "${fusion[@]}" --epochs "$pose_epochs" \
     --out "$work/pose.safetensors" --resume
-"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" \
+"${orbpose[@]}" train --stage implicit-pose --model "$model" "${first[@]}" "${fusion[@]}" \
     --epochs $((pose_epochs + settle_epochs)) --lr "$settle_lr" --out "$work/pose.safetensors" --resume
 # Then L_i at weight 1: from epoch 11, one epoch each way, it gave float
 # single-object ADD 53.0 % against 47.0 % and an XYZ map 129 mm off against
 # 143 mm. The pose still wanders from epoch to epoch (46 % to 60 %), so the
 # shipped checkpoint is the mean of the last epochs' weights.
 last=$((pose_epochs + settle_epochs + refine_epochs))
-"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" \
+"${orbpose[@]}" train --stage implicit-pose --model "$model" "${first[@]}" "${fusion[@]}" \
     --epochs "$last" --lr "$settle_lr" --loss-weights "$refine_weights" \
     --out "$work/pose.safetensors" --resume --keep-epochs
 last_epochs() { # STEM LAST: the checkpoints of the last $average epochs to LAST
@@ -85,18 +99,26 @@ mapfile -t kept < <(last_epochs "$work/pose" "$last")
 # A fresh run from that mean (Adam's moments restarted, shuffling seed 5):
 # the selection set's fused pose rose from 86.0 / 39.4 % (single / multi)
 # to 86.3 / 41.6 % for the mean of its epochs 9-12 (README).
-"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" "${fusion[@]}" \
+"${orbpose[@]}" train --stage implicit-pose --model "$model" "${first[@]}" "${fusion[@]}" \
     --init "$work/pose-mean.safetensors" --epochs "$finetune_epochs" --lr "$finetune_lr" \
     --loss-weights "$refine_weights" --seed 5 --out "$work/finetune.safetensors" --resume --keep-epochs
 mapfile -t kept < <(last_epochs "$work/finetune" "$finetune_epochs")
 "${orbpose[@]}" average --out "$work/finetune-mean.safetensors" "${kept[@]}"
-"${orbpose[@]}" train --stage implicit-detect --data "$work/train" "${fusion[@]}" --epochs "$detect_epochs" \
+# A second fresh run from that mean, on twice the scenes (shuffling seed
+# 7): the selection set's fused pose rose from 86.3 / 41.6 % to 88.0 /
+# 44.3 % for the mean of its epochs 2-5 (README).
+"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" --limit "$second_scenes" \
+    "${fusion[@]}" --init "$work/finetune-mean.safetensors" --epochs "$second_epochs" --lr "$second_lr" \
+    --loss-weights "$refine_weights" --seed 7 --out "$work/second.safetensors" --resume --keep-epochs
+mapfile -t kept < <(last_epochs "$work/second" "$second_epochs")
+"${orbpose[@]}" average --out "$work/second-mean.safetensors" "${kept[@]}"
+"${orbpose[@]}" train --stage implicit-detect "${first[@]}" "${fusion[@]}" --epochs "$detect_epochs" \
     --out "$work/detect.safetensors" --resume
 
 # The float checkpoints ship beside the blobs, with their sidecars (options,
 # per-epoch losses, last command).
-cp "$work/finetune-mean.safetensors" "$ckpt/implicit-pose.safetensors"
-cp "$work/finetune-mean.json" "$ckpt/implicit-pose.json"
+cp "$work/second-mean.safetensors" "$ckpt/implicit-pose.safetensors"
+cp "$work/second-mean.json" "$ckpt/implicit-pose.json"
 cp "$work/detect.safetensors" "$ckpt/implicit-detect.safetensors"
 cp "$work/detect.json" "$ckpt/implicit-detect.json"
 for net in "$model:pose" implicit-detect:detect; do
