@@ -96,22 +96,27 @@ last_epochs() { # STEM LAST: the checkpoints of the last $average epochs to LAST
 }
 mapfile -t kept < <(last_epochs "$work/pose" "$last")
 "${orbpose[@]}" average --out "$work/pose-mean.safetensors" "${kept[@]}"
-# A fresh run from that mean (Adam's moments restarted, shuffling seed 5):
-# the selection set's fused pose rose from 86.0 / 39.4 % (single / multi)
-# to 86.3 / 41.6 % for the mean of its epochs 9-12 (README).
-"${orbpose[@]}" train --stage implicit-pose --model "$model" "${first[@]}" "${fusion[@]}" \
-    --init "$work/pose-mean.safetensors" --epochs "$finetune_epochs" --lr "$finetune_lr" \
-    --loss-weights "$refine_weights" --seed 5 --out "$work/finetune.safetensors" --resume --keep-epochs
-mapfile -t kept < <(last_epochs "$work/finetune" "$finetune_epochs")
-"${orbpose[@]}" average --out "$work/finetune-mean.safetensors" "${kept[@]}"
-# A second fresh run from that mean, on twice the scenes (shuffling seed
-# 7): the selection set's fused pose rose from 86.3 / 41.6 % to 88.0 /
-# 44.3 % for the mean of its epochs 2-5 (README).
-"${orbpose[@]}" train --stage implicit-pose --model "$model" --data "$work/train" --limit "$second_scenes" \
-    "${fusion[@]}" --init "$work/finetune-mean.safetensors" --epochs "$second_epochs" --lr "$second_lr" \
-    --loss-weights "$refine_weights" --seed 7 --out "$work/second.safetensors" --resume --keep-epochs
-mapfile -t kept < <(last_epochs "$work/second" "$second_epochs")
-"${orbpose[@]}" average --out "$work/second-mean.safetensors" "${kept[@]}"
+# fresh_run NAME INIT EPOCHS LR SEED DATA...: a fresh run from INIT (Adam's
+# moments restarted) with the refinement weights, then the mean of its last
+# $average epochs as $work/NAME-mean.
+fresh_run() {
+    local name=$1 init=$2 epochs=$3 lr=$4 seed=$5
+    shift 5
+    "${orbpose[@]}" train --stage implicit-pose --model "$model" "$@" "${fusion[@]}" --init "$init" \
+        --epochs "$epochs" --lr "$lr" --loss-weights "$refine_weights" --seed "$seed" \
+        --out "$work/$name.safetensors" --resume --keep-epochs
+    mapfile -t kept < <(last_epochs "$work/$name" "$epochs")
+    "${orbpose[@]}" average --out "$work/$name-mean.safetensors" "${kept[@]}"
+}
+# A fresh run from that mean (shuffling seed 5): the selection set's fused
+# pose rose from 86.0 / 39.4 % (single / multi) to 86.3 / 41.6 % for the
+# mean of its epochs 9-12 (README).
+fresh_run finetune "$work/pose-mean.safetensors" "$finetune_epochs" "$finetune_lr" 5 "${first[@]}"
+# A second from that mean, on twice the scenes (shuffling seed 7): the
+# selection set's fused pose rose from 86.3 / 41.6 % to 88.0 / 44.3 % for
+# the mean of its epochs 2-5 (README).
+fresh_run second "$work/finetune-mean.safetensors" "$second_epochs" "$second_lr" 7 \
+    --data "$work/train" --limit "$second_scenes"
 "${orbpose[@]}" train --stage implicit-detect "${first[@]}" "${fusion[@]}" --epochs "$detect_epochs" \
     --out "$work/detect.safetensors" --resume
 
