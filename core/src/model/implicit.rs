@@ -39,7 +39,7 @@
 use super::arch::{Arch, Fused, TensorId};
 use crate::layout::Shape;
 use crate::pnp::Correspondence;
-use crate::pose::{Camera, RigidPose, egocentric};
+use crate::pose::{Camera, Mat3, RigidPose, egocentric};
 use crate::roi::Roi;
 use crate::rotation::{self, RotationError};
 
@@ -353,6 +353,92 @@ pub fn decode_pose(rt: &[f32; 12], roi: &Roi, camera: &Camera, diameter: f32) ->
     Ok(RigidPose { rotation: egocentric(&allo, t), translation: t })
 }
 
+/// Crops of test-time averaging ([`averaging_crop`]): the region of
+/// interest and four shifted copies of it.
+pub const MAX_CROPS: usize = 5;
+/// The crops the shipped pipeline averages (`orbpose eval-implicit
+/// --crops`): on the selection set, float, fused single / multi-object
+/// ADD(-S) 88.0 / 44.3 % with one crop, 88.7 / 46.2 % with five (README).
+pub const CROPS: usize = MAX_CROPS;
+const _: () = assert!(CROPS >= 1 && CROPS <= MAX_CROPS);
+/// The shift of [`averaging_crop`]'s crops, in ROI sides: within the
+/// zoom-in jitter the network is trained on (±25 % of the box, which is
+/// ±1/6 of the side at a zoom of 1.5).
+pub const CROP_SHIFT: f32 = 0.1;
+
+/// The `k`-th crop of test-time averaging around `roi`: `k = 0` is `roi`
+/// itself, 1 to 4 are `roi` shifted by [`CROP_SHIFT`] sides right, left,
+/// down and up. The network's pose on each, decoded in its own crop, is an
+/// estimate of the same pose with partly separate errors; [`PoseMean`]
+/// averages them (GDR-Net trains on such shifted crops, so they are in
+/// distribution). `None` for `k ≥` [`MAX_CROPS`] or a shifted crop that is
+/// not a valid [`Roi`].
+#[must_use]
+pub fn averaging_crop(roi: &Roi, k: usize) -> Option<Roi> {
+    let (dx, dy) = [(0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)].get(k).copied()?;
+    let d = CROP_SHIFT * roi.side;
+    Roi::new(roi.cx + dx * d, roi.cy + dy * d, roi.side).ok()
+}
+
+/// The mean of several estimates of one pose: the translations' mean and
+/// the rotations' chordal L2 mean (the rotation nearest, in the Frobenius
+/// norm, to the mean of the matrices: Hartley et al., "Rotation
+/// Averaging", IJCV 2013), projected by SVD special orthogonalisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseMean {
+    rotation: Mat3,
+    translation: [f32; 3],
+    count: u32,
+}
+
+impl Default for PoseMean {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl PoseMean {
+    /// No estimate yet.
+    #[must_use]
+    pub const fn new() -> Self {
+        Self { rotation: [[0.0; 3]; 3], translation: [0.0; 3], count: 0 }
+    }
+
+    /// Adds one estimate.
+    pub fn add(&mut self, pose: &RigidPose) {
+        for (sum, row) in self.rotation.iter_mut().zip(&pose.rotation) {
+            for (s, &v) in sum.iter_mut().zip(row) {
+                *s += v;
+            }
+        }
+        for (s, &v) in self.translation.iter_mut().zip(&pose.translation) {
+            *s += v;
+        }
+        self.count = self.count.saturating_add(1);
+    }
+
+    /// Estimates added.
+    #[must_use]
+    pub const fn count(&self) -> u32 {
+        self.count
+    }
+
+    /// The mean pose; `None` without an estimate or when a sum is not
+    /// finite. (Rotations that cancel out, a mean of rank 2 or less, still
+    /// give a rotation: one of the nearest, see
+    /// [`rotation::special_orthogonalize`].)
+    #[must_use]
+    pub fn mean(&self) -> Option<RigidPose> {
+        if self.count == 0 {
+            return None;
+        }
+        let n = self.count as f32;
+        let translation = self.translation.map(|v| v / n);
+        let rotation = rotation::special_orthogonalize(&self.rotation).ok()?;
+        translation.iter().all(|v| v.is_finite()).then_some(RigidPose { rotation, translation })
+    }
+}
+
 /// The mask and XYZ maps of one crop, on a `cells × cells` grid over its
 /// region of interest: `mask` one value per cell, `xyz` three (NHWC).
 #[derive(Debug, Clone, Copy)]
@@ -559,6 +645,59 @@ mod tests {
             );
             assert!(plan.arena_len() <= ARENA_BUDGET, "{}: arena {}", a.name(), plan.arena_len());
         }
+    }
+
+    #[test]
+    fn averaging_crops_are_the_roi_and_four_shifts_about_it() {
+        let roi = Roi { cx: 70.0, cy: 60.0, side: 50.0 };
+        assert_eq!(averaging_crop(&roi, 0), Some(roi));
+        let crops: std::vec::Vec<Roi> = (0..MAX_CROPS).filter_map(|k| averaging_crop(&roi, k)).collect();
+        assert_eq!(crops.len(), MAX_CROPS);
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for c in &crops[1..] {
+            assert_eq!(c.side, roi.side);
+            let shift = libm::hypotf(c.cx - roi.cx, c.cy - roi.cy);
+            assert!((shift - CROP_SHIFT * roi.side).abs() < 1e-4, "{c:?}");
+            (sx, sy) = (sx + c.cx - roi.cx, sy + c.cy - roi.cy);
+        }
+        assert!(sx.abs() < 1e-4 && sy.abs() < 1e-4, "the shifts are not balanced: {sx}, {sy}");
+        assert_eq!(averaging_crop(&roi, MAX_CROPS), None);
+        let far = Roi { cx: crate::roi::MAX_CENTRE, ..roi };
+        assert_eq!(averaging_crop(&far, 1), None);
+    }
+
+    #[test]
+    fn the_pose_mean_of_symmetric_estimates_is_the_middle() {
+        use crate::pose::Euler;
+        let centre = Euler { rx: 0.3, ry: -0.5, rz: 1.1 }.to_matrix();
+        let turn = |a: f32| {
+            let r = Euler { rx: a, ry: 0.0, rz: 0.0 }.to_matrix();
+            let mut m = [[0f32; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    m[i][j] = (0..3).map(|k| centre[i][k] * r[k][j]).sum();
+                }
+            }
+            m
+        };
+        let mut mean = PoseMean::new();
+        assert_eq!(mean.mean(), None);
+        mean.add(&RigidPose { rotation: turn(0.2), translation: [0.1, -0.2, 3.0] });
+        mean.add(&RigidPose { rotation: turn(-0.2), translation: [0.3, 0.0, 3.4] });
+        let m = mean.mean().expect("a mean");
+        assert_eq!(mean.count(), 2);
+        assert!(rotation::angle_between(&m.rotation, &centre) < 1e-3, "{:?}", m.rotation);
+        let want = [0.2, -0.1, 3.2];
+        assert!(m.translation.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-5), "{:?}", m.translation);
+        // One estimate is its own mean.
+        let mut one = PoseMean::default();
+        let pose = RigidPose { rotation: turn(0.7), translation: [1.0, 2.0, 5.0] };
+        one.add(&pose);
+        let back = one.mean().expect("a mean");
+        assert!(rotation::angle_between(&back.rotation, &pose.rotation) < 1e-3);
+        assert_eq!(back.translation, pose.translation);
+        one.add(&RigidPose { rotation: pose.rotation, translation: [f32::INFINITY, 0.0, 1.0] });
+        assert_eq!(one.mean(), None);
     }
 
     #[test]
