@@ -21,6 +21,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use orbpose_core::model::Arch;
+use orbpose_core::model::implicit::CROPS;
 use orbpose_core::pose::RigidPose;
 use orbpose_host::eval::add;
 use orbpose_host::eval::pipeline::{blob_arch, load_float};
@@ -70,7 +71,8 @@ fn int8_results() -> &'static Vec<InstanceResult> {
         let (set, images) = render();
         let blob = shipped_blob();
         let arch = arch_of(&blob);
-        evaluate(set, images, &Predictor::Int8 { arch, blob: &blob }, MIN_VISIBLE, None).expect("int8 evaluation")
+        evaluate(set, images, &Predictor::Int8 { arch, blob: &blob }, MIN_VISIBLE, None, CROPS)
+            .expect("int8 evaluation")
     })
 }
 
@@ -102,7 +104,7 @@ fn int8_tracks_its_float_checkpoint() {
     let (set, images) = render();
     let name = orbpose_host::inspect::name_of(arch_of(&shipped_blob())).expect("a named description");
     let net = load_float(name, &weights("checkpoints/implicit-pose.safetensors")).expect("checkpoint");
-    let float = evaluate(set, images, &Predictor::Float(&net), MIN_VISIBLE, None).expect("float evaluation");
+    let float = evaluate(set, images, &Predictor::Float(&net), MIN_VISIBLE, None, CROPS).expect("float evaluation");
     let int8 = int8_results();
     assert_eq!(float.len(), int8.len());
     let (rf, ri) = (report(set, &float, "float"), report(set, int8, "int8"));

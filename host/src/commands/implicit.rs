@@ -4,6 +4,7 @@
 
 use std::path::PathBuf;
 
+use clap::builder::TypedValueParser as _;
 use serde_json::{Value, json};
 
 use crate::eval::pipeline::{PoseInputArgs, blob_arch, load_float};
@@ -44,6 +45,12 @@ pub struct ImplicitEvalArgs {
     /// The same with an int8 detector blob.
     #[arg(long)]
     pub detector_blob: Option<PathBuf>,
+    /// Average the network's pose over this many crops: the box's and
+    /// shifted copies (`orbpose_core::model::implicit::averaging_crop`);
+    /// 1 is the box's crop alone. The default is what the boards run.
+    #[arg(long, default_value_t = orbpose_core::model::implicit::CROPS,
+          value_parser = clap::value_parser!(u8).range(1..=orbpose_core::model::implicit::MAX_CROPS as i64).map(usize::from))]
+    pub crops: usize,
     /// Print the JSON report (else a summary).
     #[arg(long)]
     pub json: bool,
@@ -89,14 +96,15 @@ pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
     let boxes = detection.as_ref().map(|(b, _)| &b[..]);
     let (results, precision) = if let Some(path) = &a.blob {
         let (blob, arch) = read_blob(path)?;
-        (evaluate(&set, &images, &Predictor::Int8 { arch, blob: &blob }, a.min_visible, boxes)?, "int8")
+        (evaluate(&set, &images, &Predictor::Int8 { arch, blob: &blob }, a.min_visible, boxes, a.crops)?, "int8")
     } else {
         let path = a.checkpoint.as_ref().ok_or("give --checkpoint or --blob")?;
         inspect::arch_by_name(&a.model).ok_or_else(|| format!("unknown model `{}`", a.model))?;
         let net = load_float(&a.model, path)?;
-        (evaluate(&set, &images, &Predictor::Float(&net), a.min_visible, boxes)?, "float")
+        (evaluate(&set, &images, &Predictor::Float(&net), a.min_visible, boxes, a.crops)?, "float")
     };
     let mut r = report(&set, &results, precision);
+    r["crops"] = json!(a.crops);
     if let Some((_, d)) = detection {
         r["rois"] = json!("the detector's boxes (best of the class at IoU >= 0.5), zoom 1.5; a miss counts wrong");
         r["detection"] = d;
@@ -121,9 +129,11 @@ pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
         }
     }
     println!(
-        "{} instances ({precision}; ROIs: {}): mask IoU {:.3}, XYZ error {:.1} mm; ADD(-S) at 0.1 d:",
+        "{} instances ({precision}; ROIs: {}; network pose over {} crops): mask IoU {:.3}, XYZ error {:.1} mm; \
+         ADD(-S) at 0.1 d:",
         r["instances"],
         r["rois"].as_str().unwrap_or(""),
+        a.crops,
         r["mean_mask_iou"].as_f64().unwrap_or(f64::NAN),
         r["mean_xyz_error_mm"].as_f64().unwrap_or(f64::NAN)
     );

@@ -11,7 +11,7 @@
 //! 1.5, no jitter): this scores the pose network alone; the detector's
 //! boxes replace them once it is trained.
 
-use orbpose_core::model::implicit::{self, MASK_OUTPUT, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
+use orbpose_core::model::implicit::{self, MASK_OUTPUT, PoseMean, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
 use orbpose_core::model::{Arch, ValidatedModel};
 use orbpose_core::pnp::{self, Correspondence, RansacConfig};
 use orbpose_core::pose::{Camera, RigidPose};
@@ -157,13 +157,15 @@ fn core_camera(set: &GtSet) -> Camera {
 /// Runs `predictor` on every instance at least `min_visible` visible, with
 /// `images` the pairs' RGB inputs (fused, or visible), on crops of the
 /// ground-truth visible boxes or, given `boxes` (one per instance of the
-/// set, `None` for a miss), of those.
+/// set, `None` for a miss), of those; the network's pose averaged over the
+/// first `crops` of [`implicit::averaging_crop`] (1: the box's crop alone).
 pub fn evaluate(
     set: &GtSet,
     images: &[Vec<u8>],
     predictor: &Predictor<'_>,
     min_visible: f32,
     boxes: Option<&[Option<[f32; 4]>]>,
+    crops: usize,
 ) -> Result<Vec<InstanceResult>> {
     let arch = predictor.arch();
     let input = arch.shape(arch.input());
@@ -171,7 +173,7 @@ pub fn evaluate(
     let objects = input.c - 3;
     match predictor {
         Predictor::Float(net) => {
-            evaluate_with(set, images, (input.h, cells), min_visible, boxes, |_, sample, object| {
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, |_, sample, object| {
                 float_outputs(net, &roi_input(&sample.image, object, objects), 1)?
                     .pop()
                     .ok_or_else(|| "no output".into())
@@ -182,7 +184,7 @@ pub fn evaluate(
             let mut arena = vec![0i8; orbpose_core::model::Plan::new(arch).arena_len()];
             let model =
                 ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("blob refused: {e}"))?;
-            evaluate_with(set, images, (input.h, cells), min_visible, boxes, |_, sample, object| {
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, |_, sample, object| {
                 int8_outputs(&model, &mut arena, &roi_input(&sample.image, object, objects))
             })
         }
@@ -191,18 +193,25 @@ pub fn evaluate(
 
 /// [`evaluate`] with any `predict(instance, crop, object class)` that gives
 /// the outputs of a network of `size`-pixel crops and `cells`-cell maps.
+///
+/// # Errors
+/// Also for `crops` outside `1..=`[`implicit::MAX_CROPS`].
 pub fn evaluate_with(
     set: &GtSet,
     images: &[Vec<u8>],
     (size, cells): (usize, usize),
     min_visible: f32,
     boxes: Option<&[Option<[f32; 4]>]>,
+    crops: usize,
     mut predict: impl FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>,
 ) -> Result<Vec<InstanceResult>> {
     let camera = core_camera(set);
     let mut results = Vec::new();
     if boxes.is_some_and(|b| b.len() != set.instances.len()) {
         return Err("one box (or miss) per instance is needed".into());
+    }
+    if !(1..=implicit::MAX_CROPS).contains(&crops) {
+        return Err(format!("crops must be 1 to {}, not {crops}", implicit::MAX_CROPS));
     }
     for i in trainable(set, min_visible) {
         let inst = &set.instances[i];
@@ -233,8 +242,21 @@ pub fn evaluate_with(
         let roi = Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(|e| e.to_string())?;
         let sample = roi_sample(set, i, roi, &images[inst.pair], size)?;
         let out = predict(i, &sample, inst.object)?;
-        let network = decode_pose(&out.rt, &roi, &camera, model.diameter_m).ok();
         let points = correspondences(&out, &roi, cells, model.half_extent)?;
+        // The network's pose: the mean over the averaging crops (the first
+        // is `roi`, whose maps EPnP reads).
+        let mut mean = PoseMean::new();
+        if let Ok(pose) = decode_pose(&out.rt, &roi, &camera, model.diameter_m) {
+            mean.add(&pose);
+        }
+        for k in 1..crops {
+            let Some(shifted) = implicit::averaging_crop(&roi, k) else { continue };
+            let out = predict(i, &roi_sample(set, i, shifted, &images[inst.pair], size)?, inst.object)?;
+            if let Ok(pose) = decode_pose(&out.rt, &shifted, &camera, model.diameter_m) {
+                mean.add(&pose);
+            }
+        }
+        let network = mean.mean();
         let mut inliers = vec![false; points.len()];
         // Inliers within one output cell (at least 2 px): the correspondences'
         // own resolution.
@@ -263,7 +285,8 @@ pub fn evaluate_with(
 /// a failed estimate counts as wrong. Per object also the recall with each
 /// half of the estimate alone (its rotation with the true translation, the
 /// true rotation with its translation: which half fails the threshold), its
-/// mean and median translation and depth errors, and (for an object without
+/// mean and median translation and depth errors, the mean signed depth
+/// error over the true depth (a bias), and (for an object without
 /// a symmetry axis) the rotation errors' median, 90th percentile and the
 /// fractions over 5°, 15°, 45° and 135° (flips).
 fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult) -> Option<RigidPose>) -> Value {
@@ -319,6 +342,12 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             v
         };
         let (translation, depth) = (errors_mm(add::distance), errors_mm(|e, t| (e[2] - t[2]).abs()));
+        // The signed depth error over the true depth, per cent: a bias (a
+        // shrunk map puts PnP's object too near) against a spread.
+        let relative_depth: Vec<f64> = poses
+            .iter()
+            .map(|(e, t)| 100.0 * f64::from(e.translation[2] - t.translation[2]) / f64::from(t.translation[2]))
+            .collect();
         let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
         let median = |v: &[f64]| (!v.is_empty()).then(|| quantile(v, 0.5));
         correct += recall * mine.len() as f64;
@@ -337,6 +366,7 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             "mean_depth_error_mm": mean(&depth),
             "median_translation_error_mm": median(&translation),
             "median_depth_error_mm": median(&depth),
+            "mean_relative_depth_error_percent": mean(&relative_depth),
             "rotation_error_deg": rotation_deg,
             "diameter_mm": 1000.0 * f64::from(model.diameter_m),
         }));
@@ -475,7 +505,7 @@ mod tests {
     #[test]
     fn a_shrunk_map_has_half_the_spread() {
         let (set, images) = rendered_set();
-        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| {
+        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, 1, |i, s, _| {
             let mut o = oracle(set, i, s);
             o.xyz.iter_mut().for_each(|v| *v *= 0.5);
             Ok(o)
@@ -505,8 +535,15 @@ mod tests {
     #[test]
     fn perfect_outputs_score_every_instance_correct() {
         let (set, images) = rendered_set();
-        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| Ok(oracle(set, i, s))).unwrap();
+        // Every averaging crop's pose is exact too, so their mean is.
+        let crops = implicit::MAX_CROPS;
+        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, crops, |i, s, _| Ok(oracle(set, i, s)));
+        let results = results.unwrap();
         assert!(results.len() >= 4, "{} instances", results.len());
+        for bad in [0, crops + 1] {
+            let r = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, bad, |i, s, _| Ok(oracle(set, i, s)));
+            assert!(r.is_err(), "{bad} crops");
+        }
         let r = report(set, &results, "oracle");
         assert_eq!(r["network"]["recall"].as_f64(), Some(1.0), "{r:#}");
         assert_eq!(r["mean_mask_iou"].as_f64(), Some(1.0));
@@ -525,7 +562,7 @@ mod tests {
         // pose where it does not.
         assert_eq!(r["fused"]["recall"].as_f64(), Some(1.0), "{r:#}");
         // And a wrong rotation is caught.
-        let flipped = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| {
+        let flipped = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, 1, |i, s, _| {
             let mut o = oracle(set, i, s);
             for v in o.rt.iter_mut().take(6) {
                 *v = -*v;
@@ -548,7 +585,7 @@ mod tests {
         assert_eq!(halves(&r, "translation_only_recall"), 1.0, "{r:#}");
         assert!(halves(&r, "rotation_only_recall") < 0.5, "{r:#}");
         // And a depth 30 % too far the other way round.
-        let far = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, |i, s, _| {
+        let far = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, 1, |i, s, _| {
             let mut o = oracle(set, i, s);
             o.rt[11] *= 1.3;
             Ok(o)
@@ -559,9 +596,12 @@ mod tests {
         assert!(halves(&r, "translation_only_recall") < 0.5, "{r:#}");
         assert!(halves(&r, "mean_depth_error_mm") > 100.0, "{r:#}");
         assert!(halves(&r, "median_depth_error_mm") > 100.0, "{r:#}");
+        // Every depth 30 % too far: a bias of +30 %, and none when exact.
+        assert!((halves(&r, "mean_relative_depth_error_percent") - 30.0).abs() < 0.01, "{r:#}");
         let perfect = report(set, &results, "oracle");
         assert!(halves(&perfect, "mean_translation_error_mm") < 1.0, "{perfect:#}");
         assert!(halves(&perfect, "median_translation_error_mm") < 1.0, "{perfect:#}");
+        assert!(halves(&perfect, "mean_relative_depth_error_percent").abs() < 0.01, "{perfect:#}");
         // The rotation errors' distribution: none for the perfect outputs,
         // every one a flip for the flipped (negated first two rows: a half
         // turn), only where there is no symmetry axis.
@@ -613,7 +653,7 @@ mod tests {
         let truth: Vec<Option<[f32; 4]>> = set.instances.iter().map(|i| i.visible_box).collect();
         assert_eq!(boxes, truth);
         let oracle_run = |boxes: Option<&[Option<[f32; 4]>]>| {
-            let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, boxes, |i, s, _| Ok(oracle(set, i, s)));
+            let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, boxes, 1, |i, s, _| Ok(oracle(set, i, s)));
             report(set, &results.unwrap(), "oracle")
         };
         assert_eq!(oracle_run(Some(&boxes))["network"], oracle_run(None)["network"]);
