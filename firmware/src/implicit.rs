@@ -23,10 +23,14 @@
 //!    [`implicit::correspondences`] then RANSAC EPnP with Gauss–Newton
 //!    refinement ([`pnp::ransac`]), inliers within one output cell, as
 //!    `orbpose eval-implicit` scores it;
-//! 6. **fuse**: where the two depths agree ([`pnp::fuse`], CDPN's split),
+//! 6. **average**: the network again on the other test-time averaging crops
+//!    ([`implicit::averaging_crop`], the ROI shifted by a tenth of its side;
+//!    `crops` of them in all, [`implicit::CROPS`] on the boards), each pose
+//!    decoded in its own crop, and the mean of all ([`implicit::PoseMean`]);
+//! 7. **fuse**: where the two depths agree ([`pnp::fuse`], CDPN's split),
 //!    EPnP's rotation with the mean of the two translations, else the
-//!    network's pose: the estimate `orbpose eval-implicit` reports as
-//!    `fused`.
+//!    network's mean pose: the estimate `orbpose eval-implicit --crops`
+//!    reports as `fused`.
 //!
 //! and condenses what came out into an [`ImplicitReport`], with the
 //! instructions each stage took. Equal reports on the host and a board
@@ -342,6 +346,9 @@ pub struct StageCounts {
     pub decode: u64,
     /// Correspondences and RANSAC EPnP with refinement.
     pub epnp: u64,
+    /// The averaging crops after the first: crop, network and decode each
+    /// (0 with one crop).
+    pub averaging: u64,
 }
 
 /// Where the region of interest came from.
@@ -371,14 +378,19 @@ pub struct ImplicitReport {
     pub maps_crc: u32,
     /// The raw int8 head: 9 rotation values then 3 SITE values.
     pub rt: [i8; 12],
-    /// The network's decoded pose.
+    /// The network's decoded pose on the region of interest.
     pub network: Result<RigidPose, DecodeError>,
+    /// Crops averaged (the region of interest's among them).
+    pub crops: usize,
+    /// The mean of the network's poses over the crops ([`implicit::PoseMean`]);
+    /// none when no crop's pose decoded.
+    pub averaged: Option<RigidPose>,
     /// Correspondences the mask marked.
     pub correspondences: usize,
     /// The EPnP baseline on them.
     pub epnp: Result<PnpSolution, PnpError>,
-    /// The two combined ([`pnp::fuse`]); none when the network's pose did
-    /// not decode.
+    /// The mean pose and EPnP's combined ([`pnp::fuse`]); none without a
+    /// mean pose.
     pub fused: Option<RigidPose>,
     /// What each stage cost.
     pub counts: StageCounts,
@@ -443,9 +455,49 @@ fn digest_i8(digest: &mut Digest<'_, u32>, tensor: &[i8]) {
     }
 }
 
+/// Crops `roi` from the scene's frame into `crop` and writes the network's
+/// input: the crop's pixels and the one-hot plane of `object`.
+fn load_crop(
+    model: &ValidatedModel<'_>,
+    scene: &Scene<'_>,
+    roi: &Roi,
+    object: usize,
+    arena: &mut [i8],
+    crop: &mut [u8; CROP_LEN],
+) -> Result<(), ImplicitError> {
+    let (width, height) = (scene.camera.width as usize, scene.camera.height as usize);
+    roi::crop_bilinear(scene.image, width, height, 3, roi, ROI, crop).map_err(ImplicitError::Roi)?;
+    let input = model.input_mut(arena)?;
+    if input.len() != ROI * ROI * (3 + OBJECTS) {
+        return Err(ImplicitError::Shape);
+    }
+    for (pixel, rgb) in input.chunks_exact_mut(3 + OBJECTS).zip(crop.chunks_exact(3)) {
+        for (slot, &p) in pixel.iter_mut().zip(rgb) {
+            *slot = centre_pixel(p);
+        }
+        for (k, slot) in pixel.iter_mut().skip(3).enumerate() {
+            *slot = centre_pixel(if k == object { 255 } else { 0 });
+        }
+    }
+    Ok(())
+}
+
+/// The network's pose from its RT head after a run on `roi`.
+fn decoded(
+    model: &ValidatedModel<'_>,
+    arena: &[i8],
+    roi: &Roi,
+    scene: &Scene<'_>,
+) -> Result<([i8; 12], Result<RigidPose, DecodeError>), ImplicitError> {
+    let rt: [i8; 12] = model.output(arena, RT_OUTPUT)?.try_into().map_err(|_| ImplicitError::Shape)?;
+    let q = model.output_quant(RT_OUTPUT);
+    Ok((rt, implicit::decode_pose(&rt.map(|v| q.dequantize(v)), roi, &scene.camera, scene.target.diameter)))
+}
+
 /// Runs `model` (one of [`POSE_VARIANTS`], validated) on `scene` in `buffers`, after
-/// `detector` (validated [`DETECTOR`]) when given, reading `counter`
-/// between stages.
+/// `detector` (validated [`DETECTOR`]) when given, its pose averaged over
+/// `crops` crops (1 to [`implicit::MAX_CROPS`]; more count as the most),
+/// reading `counter` between stages.
 ///
 /// # Errors
 /// An [`ImplicitError`] for an unusable scene or a failing network; a
@@ -455,6 +507,7 @@ pub fn run(
     detector: Option<&ValidatedModel<'_>>,
     model: &ValidatedModel<'_>,
     scene: &Scene<'_>,
+    crops: usize,
     buffers: ImplicitBuffers<'_>,
     mut counter: impl FnMut() -> u64,
 ) -> Result<ImplicitReport, ImplicitError> {
@@ -474,20 +527,7 @@ pub fn run(
         RoiSource::Scene | RoiSource::Missed { .. } => scene.roi,
     };
     let t0 = counter();
-    let (width, height) = (scene.camera.width as usize, scene.camera.height as usize);
-    roi::crop_bilinear(scene.image, width, height, 3, &roi, ROI, crop).map_err(ImplicitError::Roi)?;
-    let input = model.input_mut(arena)?;
-    if input.len() != ROI * ROI * (3 + OBJECTS) {
-        return Err(ImplicitError::Shape);
-    }
-    for (pixel, rgb) in input.chunks_exact_mut(3 + OBJECTS).zip(crop.chunks_exact(3)) {
-        for (slot, &p) in pixel.iter_mut().zip(rgb) {
-            *slot = centre_pixel(p);
-        }
-        for (k, slot) in pixel.iter_mut().skip(3).enumerate() {
-            *slot = centre_pixel(if k == object { 255 } else { 0 });
-        }
-    }
+    load_crop(model, scene, &roi, object, arena.as_mut_slice(), crop)?;
     let t1 = counter();
 
     // The last layer that writes one of the three maps: what follows is
@@ -503,10 +543,7 @@ pub fn run(
     })?;
     let t3 = counter();
 
-    let rt_raw = model.output(arena, RT_OUTPUT)?;
-    let rt: [i8; 12] = rt_raw.try_into().map_err(|_| ImplicitError::Shape)?;
-    let q = model.output_quant(RT_OUTPUT);
-    let network = implicit::decode_pose(&rt.map(|v| q.dequantize(v)), &roi, &scene.camera, scene.target.diameter);
+    let (rt, network) = decoded(model, arena.as_slice(), &roi, scene)?;
     let t4 = counter();
 
     let (mask, xyz) = (model.output(arena, MASK_OUTPUT)?, model.output(arena, XYZ_OUTPUT)?);
@@ -522,9 +559,25 @@ pub fn run(
     let config = RansacConfig { threshold_px: (roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
     let (points, inliers) = (points.get(..n).unwrap_or(&[]), inliers.get_mut(..n).unwrap_or(&mut []));
     let epnp = pnp::ransac(points, &scene.camera, &config, inliers);
-    let pnp_pose = epnp.as_ref().ok().map(|s| &s.pose);
-    let fused = network.as_ref().ok().map(|n| pnp::fuse(n, pnp_pose, pnp::FUSE_DEPTH_TOLERANCE));
     let t5 = counter();
+
+    // The other crops overwrite the maps: EPnP has read them.
+    let crops = crops.clamp(1, implicit::MAX_CROPS);
+    let mut mean = implicit::PoseMean::new();
+    if let Ok(pose) = &network {
+        mean.add(pose);
+    }
+    for shifted in (1..crops).filter_map(|k| implicit::averaging_crop(&roi, k)) {
+        load_crop(model, scene, &shifted, object, arena.as_mut_slice(), crop)?;
+        model.run(arena.as_mut_slice())?;
+        if let (_, Ok(pose)) = decoded(model, arena.as_slice(), &shifted, scene)? {
+            mean.add(&pose);
+        }
+    }
+    let averaged = mean.mean();
+    let pnp_pose = epnp.as_ref().ok().map(|s| &s.pose);
+    let fused = averaged.as_ref().map(|n| pnp::fuse(n, pnp_pose, pnp::FUSE_DEPTH_TOLERANCE));
+    let t6 = counter();
 
     let d = |a: u64, b: u64| b.saturating_sub(a);
     Ok(ImplicitReport {
@@ -533,6 +586,8 @@ pub fn run(
         maps_crc: maps_crc.finalize(),
         rt,
         network,
+        crops,
+        averaged,
         correspondences: n,
         epnp,
         fused,
@@ -543,6 +598,7 @@ pub fn run(
             dp_pnp: d(t2, t3),
             decode: d(t3, t4),
             epnp: d(t4, t5),
+            averaging: d(t5, t6),
         },
     })
 }
@@ -636,19 +692,36 @@ mod tests {
         let bytes = scene_file(0, Roi { cx: 80.0, cy: 65.0, side: 75.0 });
         let scene = Scene::parse(&bytes).unwrap();
         let mut ticks = 0;
-        let first = run(None, &model, &scene, host.buffers(), || {
+        let first = run(None, &model, &scene, implicit::CROPS, host.buffers(), || {
             ticks += 1;
             ticks
         })
         .unwrap();
-        // One counter read per stage boundary, seven in all.
-        assert_eq!(ticks, 7);
-        assert_eq!(first.counts, StageCounts { detect: 1, crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1 });
-        assert_eq!((first.source, first.roi), (RoiSource::Scene, scene.roi));
+        // One counter read per stage boundary, eight in all.
+        assert_eq!(ticks, 8);
+        let stages = StageCounts { detect: 1, crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1, averaging: 1 };
+        assert_eq!(first.counts, stages);
+        assert_eq!((first.source, first.roi, first.crops), (RoiSource::Scene, scene.roi, implicit::CROPS));
         assert!(first.correspondences <= POINTS);
-        // Fused: the network's pose, or EPnP's rotation with a translation
+        // One crop: the same network outputs and EPnP, and the mean is the
+        // network's own pose (re-projected onto SO(3)).
+        let single = run(None, &model, &scene, 1, host.buffers(), || 0).unwrap();
+        assert_eq!(
+            (single.rt, single.maps_crc, single.network, single.epnp),
+            (first.rt, first.maps_crc, first.network, first.epnp)
+        );
+        let (network, mean) = (single.network.unwrap(), single.averaged.unwrap());
+        assert_eq!(mean.translation, network.translation);
+        assert!(orbpose_core::rotation::angle_between(&mean.rotation, &network.rotation) < 1e-3);
+        // Five crops: a mean near, but not at, the first crop's pose.
+        let averaged = first.averaged.unwrap();
+        assert_ne!(averaged, mean);
+        let depth = |p: &RigidPose| p.translation[2];
+        assert!((depth(&averaged) / depth(&network) - 1.0).abs() < 0.1, "{averaged:?} vs {network:?}");
+        assert_eq!(run(None, &model, &scene, 99, host.buffers(), || 0).unwrap().crops, implicit::MAX_CROPS);
+        // Fused: the mean pose, or EPnP's rotation with a translation
         // between the two.
-        let (network, fused) = (first.network.unwrap(), first.fused.unwrap());
+        let (network, fused) = (averaged, first.fused.unwrap());
         if fused != network {
             let epnp = first.epnp.unwrap().pose;
             assert_eq!(fused.rotation, epnp.rotation);
@@ -659,9 +732,9 @@ mod tests {
             }
         }
         // The same scene gives the same report; another class does not.
-        let again = run(None, &model, &scene, host.buffers(), || 0).unwrap();
+        let again = run(None, &model, &scene, implicit::CROPS, host.buffers(), || 0).unwrap();
         assert_eq!(ImplicitReport { counts: first.counts, ..again }, first);
-        let other = Scene::parse(&scene_file(1, scene.roi)).map(|s| run(None, &model, &s, host.buffers(), || 0));
+        let other = Scene::parse(&scene_file(1, scene.roi)).map(|s| run(None, &model, &s, 1, host.buffers(), || 0));
         assert_ne!(other.unwrap().unwrap().maps_crc, first.maps_crc);
     }
 
@@ -676,7 +749,7 @@ mod tests {
         let bytes = scene_file(0, Roi { cx: 80.0, cy: 65.0, side: 75.0 });
         let scene = Scene::parse(&bytes).unwrap();
         let mut ticks = 0;
-        let r = run(Some(&detector), &model, &scene, host.buffers(), || {
+        let r = run(Some(&detector), &model, &scene, 1, host.buffers(), || {
             ticks += 1;
             ticks
         })
@@ -695,7 +768,7 @@ mod tests {
         }
         // A frame of another size than the detector's input is refused.
         let small = Scene { image: &scene.image[..3 * 80 * 128], camera: Camera { width: 80, ..CAMERA }, ..scene };
-        assert_eq!(run(Some(&detector), &model, &small, host.buffers(), || 0).unwrap_err(), ImplicitError::Shape);
+        assert_eq!(run(Some(&detector), &model, &small, 1, host.buffers(), || 0).unwrap_err(), ImplicitError::Shape);
     }
 
     #[test]
@@ -706,15 +779,15 @@ mod tests {
         let roi = Roi { cx: 80.0, cy: 65.0, side: 75.0 };
         let bytes = scene_file(OBJECTS as u32, roi);
         let scene = Scene::parse(&bytes).unwrap();
-        assert_eq!(run(None, &model, &scene, host.buffers(), || 0).unwrap_err(), ImplicitError::Object(3));
+        assert_eq!(run(None, &model, &scene, 1, host.buffers(), || 0).unwrap_err(), ImplicitError::Object(3));
         for side in [0.0, f32::NAN, -3.0] {
             let bytes = scene_file(0, Roi { side, ..roi });
             let scene = Scene::parse(&bytes).unwrap();
-            assert!(matches!(run(None, &model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))), "{side}");
+            assert!(matches!(run(None, &model, &scene, 1, host.buffers(), || 0), Err(ImplicitError::Roi(_))), "{side}");
         }
         // A camera whose size disagrees with the image.
         let bytes = scene_file(0, roi);
         let scene = Scene { camera: Camera { width: 100, ..CAMERA }, ..Scene::parse(&bytes).unwrap() };
-        assert!(matches!(run(None, &model, &scene, host.buffers(), || 0), Err(ImplicitError::Roi(_))));
+        assert!(matches!(run(None, &model, &scene, 1, host.buffers(), || 0), Err(ImplicitError::Roi(_))));
     }
 }

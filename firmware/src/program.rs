@@ -103,7 +103,8 @@ fn run_implicit<W: Write>(
         None => None,
     };
     writeln!(out, "implicit.validate_instructions={}", counter().saturating_sub(start))?;
-    let result = implicit::run(detector.as_ref(), &model, &scene, buffers, counter);
+    let crops = orbpose_core::model::implicit::CROPS;
+    let result = implicit::run(detector.as_ref(), &model, &scene, crops, buffers, counter);
     report::write_implicit(out, &result)?;
     Ok(result.is_ok())
 }

@@ -21,16 +21,16 @@
 //! ...
 //! flight.frames=7 poses=3 ... expected=yes
 //! implicit.validate_instructions=<validating the implicit-pose blob>
-//! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n> fused=<R>,<t>
-//! implicit.instructions=<detect>,<crop>,<maps>,<dp-pnp>,<decode>,<epnp>
+//! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n> crops=<k> averaged=<R>,<t> fused=<R>,<t>
+//! implicit.instructions=<detect>,<crop>,<maps>,<dp-pnp>,<decode>,<epnp>,<averaging>
 //! result=pass
 //! ```
 //!
 //! ([`write_implicit`]; `implicit=absent` without a scene; the ROI's
 //! source is `scene`, `detected:<class>,<logit>,<x0>,<y0>,<x1>,<y1>` or
 //! `missed:<detections of other classes>`; `network=` or `epnp=` say
-//! `error <message>` when that estimate failed, `fused=none` when the
-//! network's did.)
+//! `error <message>` when that estimate failed, `averaged=none` and
+//! `fused=none` when no crop's pose decoded.)
 //!
 //! Pose and confidence are `f32` in Rust's `{}` form, the shortest text that
 //! reads back as the same value, so equal text means equal bits on every
@@ -169,13 +169,20 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
         }
         Err(e) => write!(out, "error {e} inliers=0/{}", report.correspondences)?,
     }
-    out.write_str(" fused=")?;
-    match &report.fused {
-        Some(pose) => write_rigid(out, pose)?,
-        None => out.write_str("none")?,
+    write!(out, " crops={}", report.crops)?;
+    for (key, pose) in [(" averaged=", &report.averaged), (" fused=", &report.fused)] {
+        out.write_str(key)?;
+        match pose {
+            Some(pose) => write_rigid(out, pose)?,
+            None => out.write_str("none")?,
+        }
     }
     let c = &report.counts;
-    writeln!(out, "\nimplicit.instructions={},{},{},{},{},{}", c.detect, c.crop, c.maps, c.dp_pnp, c.decode, c.epnp)
+    writeln!(
+        out,
+        "\nimplicit.instructions={},{},{},{},{},{},{}",
+        c.detect, c.crop, c.maps, c.dp_pnp, c.decode, c.epnp, c.averaging
+    )
 }
 
 /// Writes `implicit=absent` (a build without an implicit-pose scene).

@@ -289,7 +289,8 @@ impl ImplicitFixture {
             detections: &mut detections,
         };
         let mut t = 0u64;
-        let result = implicit::run(detector.as_ref(), &model, &scene, buffers, || {
+        let crops = orbpose_core::model::implicit::CROPS;
+        let result = implicit::run(detector.as_ref(), &model, &scene, crops, buffers, || {
             t += 1;
             t
         });

@@ -105,8 +105,8 @@ pub struct ImplicitLines {
     /// poses, nothing that depends on timing.
     pub result: String,
     /// `implicit.instructions=`: detector, crop, maps, DP-PnP head,
-    /// decode, EPnP.
-    pub instructions: [u64; 6],
+    /// decode, EPnP, the other averaging crops.
+    pub instructions: [u64; 7],
     /// `implicit.validate_instructions=`, when the report has it (the
     /// host's run has not).
     pub validate_instructions: Option<u64>,
@@ -127,7 +127,7 @@ pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String>
             "implicit.instructions" => {
                 let parsed: Result<Vec<u64>, _> = value.split(',').map(str::parse).collect();
                 counts = match parsed.map_err(|e| format!("bad line {line:?}: {e}"))?[..] {
-                    [a, b, c, d, e, f] => Some([a, b, c, d, e, f]),
+                    [a, b, c, d, e, f, g] => Some([a, b, c, d, e, f, g]),
                     _ => return Err(format!("bad line {line:?}")),
                 };
             }

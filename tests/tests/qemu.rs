@@ -150,10 +150,11 @@ fn check_board(board: &Board) {
     let Some(implicit) = &report.implicit else {
         panic!("{}: firmware says implicit=absent although it was built with the scene", board.name)
     };
-    let [detect, crop, maps, dp_pnp, decode, epnp] = implicit.instructions;
+    let [detect, crop, maps, dp_pnp, decode, epnp, averaging] = implicit.instructions;
     println!(
         "{} implicit-pose: validating {:?} instructions; detector {detect}, crop {crop}, maps {maps}, DP-PnP head {dp_pnp}, \
-         decode {decode} (network pose {} in all), EPnP + RANSAC {epnp} instructions",
+         decode {decode} (network pose {} in all), EPnP + RANSAC {epnp}, the other averaging crops {averaging} \
+         instructions",
         board.name,
         implicit.validate_instructions,
         dp_pnp + decode,

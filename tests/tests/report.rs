@@ -34,14 +34,14 @@ const FLIGHT: &str = "flight.validate_instructions=7\r\nframe.0=pose fused_crc=0
                       flight.frames=2 poses=1 expected=yes\r\n";
 
 const IMPLICIT: &str = "implicit.validate_instructions=9\r\nimplicit=pose maps_crc=0x00000002 rt=1,2\r\n\
-                        implicit.instructions=0,1,2,3,4,5\r\n";
+                        implicit.instructions=0,1,2,3,4,5,6\r\n";
 
 #[test]
 fn parses_flight_lines() {
     let report = parse_report(&format!("{SMOKE}{FLIGHT}{IMPLICIT}result=pass\r\n")).unwrap();
     let implicit = ImplicitLines {
         result: "implicit=pose maps_crc=0x00000002 rt=1,2".into(),
-        instructions: [0, 1, 2, 3, 4, 5],
+        instructions: [0, 1, 2, 3, 4, 5, 6],
         validate_instructions: Some(9),
     };
     assert_eq!(report.implicit, Some(implicit));
@@ -68,8 +68,11 @@ fn rejects_errors_and_missing_lines() {
     assert!(flight_error.contains("weights refused"), "{flight_error}");
     let no_implicit = parse_report(&format!("{SMOKE}{FLIGHT}result=pass\n")).unwrap_err();
     assert!(no_implicit.contains("implicit"), "{no_implicit}");
-    let no_counts = IMPLICIT.replace("implicit.instructions=0,1,2,3,4,5", "");
+    let no_counts = IMPLICIT.replace("implicit.instructions=0,1,2,3,4,5,6", "");
     assert!(parse_report(&format!("{SMOKE}{FLIGHT}{no_counts}")).unwrap_err().contains("implicit.instructions"));
+    // The six counts of a firmware from before the averaging crops: refused.
+    let six = IMPLICIT.replace("implicit.instructions=0,1,2,3,4,5,6", "implicit.instructions=0,1,2,3,4,5");
+    assert!(parse_report(&format!("{SMOKE}{FLIGHT}{six}")).unwrap_err().contains("implicit.instructions"));
     let failed = parse_report(&format!("{SMOKE}{FLIGHT}error=implicit: model: bad blob\n")).unwrap_err();
     assert!(failed.contains("bad blob"), "{failed}");
     let unexpected = FLIGHT.replace("frame.1.expected=yes", "frame.1.expected=no");

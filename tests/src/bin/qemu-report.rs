@@ -99,14 +99,18 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
     }
     let per_frame = if totals.is_empty() { 0 } else { totals.iter().sum::<u64>() / totals.len() as u64 };
     let implicit = run.report.implicit.as_ref().map(|i| {
-        let [detect, crop, maps, dp_pnp, decode, epnp] = i.instructions;
+        let [detect, crop, maps, dp_pnp, decode, epnp, averaging] = i.instructions;
         json!({
             "validate_instructions": i.validate_instructions,
+            "crops": orbpose_core::model::implicit::CROPS,
             "instructions": {
-                "detector": detect, "crop": crop, "maps": maps, "dp_pnp_head": dp_pnp, "decode": decode, "epnp_ransac": epnp
+                "detector": detect, "crop": crop, "maps": maps, "dp_pnp_head": dp_pnp, "decode": decode,
+                "epnp_ransac": epnp, "averaging_crops": averaging,
             },
             "network_pose_instructions": crop + maps + dp_pnp + decode,
             "epnp_pose_instructions": crop + maps + epnp,
+            "fused_pose_instructions": crop + maps + dp_pnp + decode + epnp,
+            "averaged_fused_pose_instructions": crop + maps + dp_pnp + decode + epnp + averaging,
             "result": i.result,
         })
     });
