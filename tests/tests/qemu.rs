@@ -157,7 +157,7 @@ fn check_board(board: &Board) {
          instructions",
         board.name,
         implicit.validate_instructions,
-        dp_pnp + decode,
+        crop + maps + dp_pnp + decode,
     );
     assert_eq!(implicit.result, host_implicit().result, "{}: implicit-pose results differ from the host's", board.name);
     // Every stage but the detector's, which runs only with a shipped blob.
