@@ -27,10 +27,12 @@
 //!    ([`implicit::averaging_crop`], the ROI shifted by a tenth of its side;
 //!    `crops` of them in all, [`implicit::CROPS`] on the boards), each pose
 //!    decoded in its own crop, and the mean of all ([`implicit::PoseMean`]);
-//! 7. **fuse**: where the two depths agree ([`pnp::fuse`], CDPN's split),
-//!    EPnP's rotation with the mean of the two translations, else the
-//!    network's mean pose: the estimate `orbpose eval-implicit --crops`
-//!    reports as `fused`.
+//! 7. **fuse** ([`implicit::fuse_pose`]): for a class without a symmetry
+//!    axis ([`implicit::SYMMETRIC`]), where the two depths agree
+//!    ([`pnp::fuse`], CDPN's split), EPnP's rotation with the mean of the
+//!    two translations, else (and for the symmetric class) the network's
+//!    mean pose: the estimate `orbpose eval-implicit --crops` reports as
+//!    `fused`.
 //!
 //! and condenses what came out into an [`ImplicitReport`], with the
 //! instructions each stage took. Equal reports on the host and a board
@@ -389,8 +391,8 @@ pub struct ImplicitReport {
     pub correspondences: usize,
     /// The EPnP baseline on them.
     pub epnp: Result<PnpSolution, PnpError>,
-    /// The mean pose and EPnP's combined ([`pnp::fuse`]); none without a
-    /// mean pose.
+    /// The mean pose and EPnP's combined ([`implicit::fuse_pose`]); none
+    /// without a mean pose.
     pub fused: Option<RigidPose>,
     /// What each stage cost.
     pub counts: StageCounts,
@@ -576,7 +578,8 @@ pub fn run(
     }
     let averaged = mean.mean();
     let pnp_pose = epnp.as_ref().ok().map(|s| &s.pose);
-    let fused = averaged.as_ref().map(|n| pnp::fuse(n, pnp_pose, pnp::FUSE_DEPTH_TOLERANCE));
+    let symmetric = implicit::SYMMETRIC.get(object).copied().unwrap_or(false);
+    let fused = averaged.as_ref().map(|n| implicit::fuse_pose(n, pnp_pose, symmetric));
     let t6 = counter();
 
     let d = |a: u64, b: u64| b.saturating_sub(a);

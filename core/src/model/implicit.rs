@@ -46,6 +46,11 @@ use crate::rotation::{self, RotationError};
 /// Object classes of the built-in scenes: the spacecraft, the rocket body
 /// (symmetric about its axis) and the solar-panel fragment.
 pub const OBJECTS: usize = 3;
+/// Whether each built-in class has a symmetry axis: the rocket body
+/// (class 1) has, the spacecraft and the panel fragment have not
+/// (`orbpose_host::render::catalogue` records the same; a host test
+/// checks it). [`fuse_pose`] reads it on the boards.
+pub const SYMMETRIC: [bool; OBJECTS] = [false, true, false];
 /// Surface regions of the SRM head (the first `REGIONS` of the renderer's
 /// farthest-point keypoints; `REGIONS + 1` classes with the background).
 pub const REGIONS: usize = 16;
@@ -439,6 +444,20 @@ impl PoseMean {
     }
 }
 
+/// The fused pose of one object: for an object without a symmetry axis
+/// the network's (mean) pose and PnP's combined by [`crate::pnp::fuse`]
+/// at [`crate::pnp::FUSE_DEPTH_TOLERANCE`]; for a `symmetric` one the
+/// network's alone. The XYZ map of an object symmetric about an axis is
+/// made canonical about it, and the network shrinks it most (the rocket
+/// body's spread is about 0.8 of the truth's, EPnP on it alone scores
+/// 17 % ADD-S), so PnP's rotation there costs more than its translation
+/// gains: on the selection set (float, five crops) the rocket body's
+/// ADD-S was 54.4 % fused, 57.4 % with the network's pose (README).
+#[must_use]
+pub fn fuse_pose(network: &RigidPose, pnp: Option<&RigidPose>, symmetric: bool) -> RigidPose {
+    if symmetric { *network } else { crate::pnp::fuse(network, pnp, crate::pnp::FUSE_DEPTH_TOLERANCE) }
+}
+
 /// The mask and XYZ maps of one crop, on a `cells × cells` grid over its
 /// region of interest: `mask` one value per cell, `xyz` three (NHWC).
 #[derive(Debug, Clone, Copy)]
@@ -664,6 +683,19 @@ mod tests {
         assert_eq!(averaging_crop(&roi, MAX_CROPS), None);
         let far = Roi { cx: crate::roi::MAX_CENTRE, ..roi };
         assert_eq!(averaging_crop(&far, 1), None);
+    }
+
+    #[test]
+    fn a_symmetric_object_keeps_the_network_pose() {
+        let network =
+            RigidPose { rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation: [0.0, 0.0, 3.0] };
+        let turned = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+        let pnp = RigidPose { rotation: turned, translation: [0.0, 0.0, 3.1] };
+        assert_eq!(fuse_pose(&network, Some(&pnp), true), network);
+        let fused = fuse_pose(&network, Some(&pnp), false);
+        assert_eq!(fused.rotation, turned);
+        assert!((fused.translation[2] - 3.05).abs() < 1e-6, "{fused:?}");
+        assert_eq!(SYMMETRIC.iter().filter(|&&s| s).count(), 1);
     }
 
     #[test]

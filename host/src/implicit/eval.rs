@@ -75,9 +75,10 @@ pub struct InstanceResult {
     /// EPnP + RANSAC + refinement on the predicted correspondences, if it
     /// found a pose.
     pub epnp: Option<RigidPose>,
-    /// The two combined ([`pnp::fuse`]): EPnP's rotation with the mean of
-    /// the two translations where their depths agree, else the network's
-    /// pose.
+    /// The two combined ([`implicit::fuse_pose`]): for an object without a
+    /// symmetry axis EPnP's rotation with the mean of the two translations
+    /// where their depths agree, else (and for a symmetric object) the
+    /// network's pose.
     pub fused: Option<RigidPose>,
     /// Cells the mask head marks (the EPnP correspondences).
     pub correspondences: usize,
@@ -262,7 +263,7 @@ pub fn evaluate_with(
         // own resolution.
         let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
         let epnp = pnp::ransac(&points, &camera, &config, &mut inliers).ok().map(|s| s.pose);
-        let fused = network.map(|n| pnp::fuse(&n, epnp.as_ref(), pnp::FUSE_DEPTH_TOLERANCE));
+        let fused = network.map(|n| implicit::fuse_pose(&n, epnp.as_ref(), model.symmetric));
         // The XYZ targets as trained: canonical for the symmetric object.
         let maps = map_errors(&out, &prepare(set, inst, sample).sample, model.half_extent);
         results.push(InstanceResult {

@@ -500,6 +500,9 @@ mod tests {
         let ids: Vec<u16> = objects.iter().map(ObjectModel::id).collect();
         assert_eq!(ids, [SPACECRAFT_ID, ROCKET_BODY_ID, PANEL_FRAGMENT_ID]);
         assert_eq!(ids, [1, 2, 3]);
+        // The boards know the classes' symmetry from the core's table.
+        let symmetric: Vec<bool> = objects.iter().map(|o| o.symmetry() != Symmetry::None).collect();
+        assert_eq!(symmetric, orbpose_core::model::implicit::SYMMETRIC);
         for o in &objects {
             // The diameter is the brute-force largest pairwise distance.
             let brute = o
