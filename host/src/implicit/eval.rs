@@ -8,8 +8,11 @@
 //! cell (at least 2 px).
 //!
 //! The crops come from the ground-truth visible boxes (GDR-Net's zoom of
-//! 1.5, no jitter): this scores the pose network alone; the detector's
-//! boxes replace them once it is trained.
+//! 1.5, no jitter), or from the detector's boxes: the ground-truth ones
+//! score the pose network alone. With `crops > 1` the network's pose is
+//! the mean over the box's crop and shifted copies of it
+//! ([`implicit::averaging_crop`], [`PoseMean`]), as the boards compute it;
+//! EPnP reads the box's crop's maps.
 
 use orbpose_core::model::implicit::{self, MASK_OUTPUT, PoseMean, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
 use orbpose_core::model::{Arch, ValidatedModel};
@@ -574,8 +577,20 @@ mod tests {
         let r = report(set, &flipped, "flipped");
         assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
         // Fusing replaces the flipped rotation by EPnP's (the maps are
-        // exact) wherever the depths agree.
-        assert!(r["fused"]["recall"].as_f64().unwrap() >= 8.0 / 9.0 - 1e-9, "{r:#}");
+        // exact) wherever the depths agree, on the objects without a
+        // symmetry axis (EPnP may miss one by its depth, as above); the
+        // symmetric one keeps the network's flipped pose.
+        let per_object = |key: &str| r[key]["per_object"].as_array().unwrap().clone();
+        let (mut right, mut asymmetric) = (0.0, 0.0);
+        for (fused, network) in per_object("fused").iter().zip(&per_object("network")) {
+            if fused["symmetric"] == true {
+                assert_eq!(fused["recall"], network["recall"], "{r:#}");
+            } else {
+                let n = fused["instances"].as_f64().unwrap();
+                (right, asymmetric) = (right + fused["recall"].as_f64().unwrap() * n, asymmetric + n);
+            }
+        }
+        assert!(asymmetric >= 4.0 && right >= asymmetric - 1.0 - 1e-9, "{right} of {asymmetric}: {r:#}");
         // The split into halves names the wrong one: with the true rotation
         // every flipped estimate is right, with its own rotation few are.
         let halves = |r: &Value, key: &str| {
