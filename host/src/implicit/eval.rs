@@ -73,7 +73,8 @@ pub struct InstanceResult {
     pub instance: usize,
     /// The truth (canonical for symmetric objects: ADD-S ignores it).
     pub truth: RigidPose,
-    /// The network's pose, if it decoded.
+    /// The network's pose, the mean over the averaging crops whose pose
+    /// decoded ([`evaluate`]'s `crops`); none if none did.
     pub network: Option<RigidPose>,
     /// EPnP + RANSAC + refinement on the predicted correspondences, if it
     /// found a pose.
