@@ -227,16 +227,18 @@ impl ImplicitFixture {
         error(&self.points, estimate, &self.truth).map(|e| 1000.0 * e)
     }
 
-    /// The network's, EPnP's and the fused ADD(-S) errors in `report`, for the log.
+    /// The network's (first crop and mean), EPnP's and the fused ADD(-S) errors in `report`, for the log.
     #[must_use]
     pub fn describe(&self, report: &Result<ImplicitReport, ImplicitError>) -> String {
         let threshold = 100.0 * add::diameter(&self.points);
         match report {
             Ok(r) => format!(
-                "ADD{} threshold {threshold:.0} mm; network error {:?} mm, EPnP error {:?} mm on {} correspondences, \
-                 fused error {:?} mm",
+                "ADD{} threshold {threshold:.0} mm; network error {:?} mm (mean over {} crops {:?} mm), EPnP error \
+                 {:?} mm on {} correspondences, fused error {:?} mm",
                 if self.symmetric { "-S" } else { "" },
                 r.network.as_ref().ok().and_then(|p| self.add_mm(p)),
+                r.crops,
+                r.averaged.as_ref().and_then(|p| self.add_mm(p)),
                 r.epnp.as_ref().ok().and_then(|s| self.add_mm(&s.pose)),
                 r.correspondences,
                 r.fused.as_ref().and_then(|p| self.add_mm(p)),
