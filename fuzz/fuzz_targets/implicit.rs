@@ -2,8 +2,9 @@
 //! computes from a camera frame after the networks, where every float and
 //! every map byte is input-derived. The 9D-to-SO(3) projection, the SITE
 //! pose decode, the ROI crop (any box, any image size, sometimes the wrong
-//! length), the correspondences and RANSAC EPnP on arbitrary int8 maps,
-//! EPnP's pose fused with the decoded one, and the detector's peak decode. Nothing may panic or overflow; a
+//! length), the averaging crops and the mean of their decoded poses, the
+//! correspondences and RANSAC EPnP on arbitrary int8 maps, EPnP's pose
+//! fused with the decoded one, and the detector's peak decode. Nothing may panic or overflow; a
 //! refused crop leaves its output untouched; whatever is accepted is
 //! well-formed (a rotation, a finite pose in front of the camera, sorted
 //! detections above the threshold).
@@ -12,7 +13,8 @@
 use arbitrary::{Arbitrary, Unstructured};
 use libfuzzer_sys::fuzz_target;
 use orbpose_core::model::implicit::{
-    Detection, DetectorMaps, MAX_DETECTIONS, Maps, OBJECTS, correspondences, decode_pose, detections,
+    Detection, DetectorMaps, MAX_CROPS, MAX_DETECTIONS, Maps, OBJECTS, PoseMean, averaging_crop, correspondences,
+    decode_pose, detections, fuse_pose,
 };
 use orbpose_core::pnp::{Correspondence, RansacConfig, fuse, ransac};
 use orbpose_core::pose::{Camera, Mat3, RigidPose};
@@ -68,6 +70,25 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
         assert!(pose.translation[2] > 0.0, "{pose:?}");
     }
 
+    // Test-time averaging: the shifted crops are valid ROIs of the box's
+    // side, and the mean of the poses decoded in them is a pose.
+    let mut mean = PoseMean::new();
+    if let Ok(pose) = &network {
+        mean.add(pose);
+    }
+    for k in 0..=MAX_CROPS {
+        let Some(shifted) = averaging_crop(&box_roi, k) else { continue };
+        assert!(
+            k < MAX_CROPS && shifted.side == box_roi.side && Roi::new(shifted.cx, shifted.cy, shifted.side).is_ok()
+        );
+        if let Ok(pose) = decode_pose(&u.arbitrary()?, &shifted, &cam, diameter) {
+            mean.add(&pose);
+        }
+    }
+    if let Some(pose) = mean.mean() {
+        assert_pose(&pose);
+    }
+
     // The crop.
     let (w, h, ch, size) = (
         u.int_in_range(0..=40usize)?,
@@ -108,6 +129,7 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
             // The two combined, at any tolerance, are a pose too.
             if let Ok(pose) = &network {
                 assert_pose(&fuse(pose, Some(&solution.pose), u.arbitrary()?));
+                assert_pose(&fuse_pose(pose, Some(&solution.pose), u.arbitrary()?));
             }
         }
     }
