@@ -26,12 +26,13 @@
 //! 6. **average**: the network again on the other test-time averaging crops
 //!    ([`implicit::averaging_crop`], the ROI shifted by a tenth of its side;
 //!    `crops` of them in all, [`implicit::CROPS`] on the boards), each pose
-//!    decoded in its own crop, and the mean of all ([`implicit::PoseMean`]);
+//!    decoded in its own crop and EPnP on each crop's maps, and the mean of
+//!    each over all crops ([`implicit::PoseMean`]);
 //! 7. **fuse** ([`implicit::fuse_pose`]): for a class without a symmetry
 //!    axis ([`implicit::SYMMETRIC`]), where the two depths agree
-//!    ([`pnp::fuse`], CDPN's split), EPnP's rotation with the mean of the
-//!    two translations, else (and for the symmetric class) the network's
-//!    mean pose: the estimate `orbpose eval-implicit --crops` reports as
+//!    ([`pnp::fuse`], CDPN's split), EPnP's mean rotation with the mean of
+//!    the two mean translations, else (and for the symmetric class) the
+//!    network's mean pose: the estimate `orbpose eval-implicit --crops` reports as
 //!    `fused`.
 //!
 //! and condenses what came out into an [`ImplicitReport`], with the
@@ -348,8 +349,8 @@ pub struct StageCounts {
     pub decode: u64,
     /// Correspondences and RANSAC EPnP with refinement.
     pub epnp: u64,
-    /// The averaging crops after the first: crop, network and decode each
-    /// (0 with one crop).
+    /// The averaging crops after the first: crop, network, decode and EPnP
+    /// each (0 with one crop).
     pub averaging: u64,
 }
 
@@ -387,12 +388,15 @@ pub struct ImplicitReport {
     /// The mean of the network's poses over the crops ([`implicit::PoseMean`]);
     /// none when no crop's pose decoded.
     pub averaged: Option<RigidPose>,
+    /// The mean of EPnP's poses over the crops, each on its crop's maps;
+    /// none when it found none.
+    pub epnp_averaged: Option<RigidPose>,
     /// Correspondences the mask marked.
     pub correspondences: usize,
     /// The EPnP baseline on them.
     pub epnp: Result<PnpSolution, PnpError>,
-    /// The mean pose and EPnP's combined ([`implicit::fuse_pose`]); none
-    /// without a mean pose.
+    /// The two means combined ([`implicit::fuse_pose`]); none without a
+    /// network mean pose.
     pub fused: Option<RigidPose>,
     /// What each stage cost.
     pub counts: StageCounts,
@@ -496,6 +500,28 @@ fn decoded(
     Ok((rt, implicit::decode_pose(&rt.map(|v| q.dequantize(v)), roi, &scene.camera, scene.target.diameter)))
 }
 
+/// RANSAC EPnP on the correspondences of the maps `model` left in `arena`
+/// after a run on `roi` (inliers within one output cell, at least 2 px):
+/// how many there were, and the solution.
+fn epnp_on_maps(
+    model: &ValidatedModel<'_>,
+    arena: &[i8],
+    roi: &Roi,
+    scene: &Scene<'_>,
+    points: &mut [Correspondence; POINTS],
+    inliers: &mut [bool; POINTS],
+) -> Result<(usize, Result<PnpSolution, PnpError>), ImplicitError> {
+    let (mask, xyz) = (model.output(arena, MASK_OUTPUT)?, model.output(arena, XYZ_OUTPUT)?);
+    let (mq, xq) = (model.output_quant(MASK_OUTPUT), model.output_quant(XYZ_OUTPUT));
+    let deq = |q: TensorQuant| move |v| q.dequantize(v);
+    let maps = implicit::Maps { mask, xyz, cells: CELLS };
+    let n = implicit::correspondences(maps, deq(mq), deq(xq), roi, scene.target.half_extent, points)
+        .map_err(|_| ImplicitError::Shape)?;
+    let config = RansacConfig { threshold_px: (roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
+    let (points, inliers) = (points.get(..n).unwrap_or(&[]), inliers.get_mut(..n).unwrap_or(&mut []));
+    Ok((n, pnp::ransac(points, &scene.camera, &config, inliers)))
+}
+
 /// Runs `model` (one of [`POSE_VARIANTS`], validated) on `scene` in `buffers`, after
 /// `detector` (validated [`DETECTOR`]) when given, its pose averaged over
 /// `crops` crops (1 to [`implicit::MAX_CROPS`]; more count as the most),
@@ -548,26 +574,21 @@ pub fn run(
     let (rt, network) = decoded(model, arena.as_slice(), &roi, scene)?;
     let t4 = counter();
 
-    let (mask, xyz) = (model.output(arena, MASK_OUTPUT)?, model.output(arena, XYZ_OUTPUT)?);
-    let (mq, xq) = (model.output_quant(MASK_OUTPUT), model.output_quant(XYZ_OUTPUT));
     let mut maps_crc = CRC32.digest();
     for o in [MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT] {
         digest_i8(&mut maps_crc, model.output(arena, o)?);
     }
-    let deq = |q: TensorQuant| move |v| q.dequantize(v);
-    let maps = implicit::Maps { mask, xyz, cells: CELLS };
-    let n = implicit::correspondences(maps, deq(mq), deq(xq), &roi, scene.target.half_extent, points)
-        .map_err(|_| ImplicitError::Shape)?;
-    let config = RansacConfig { threshold_px: (roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
-    let (points, inliers) = (points.get(..n).unwrap_or(&[]), inliers.get_mut(..n).unwrap_or(&mut []));
-    let epnp = pnp::ransac(points, &scene.camera, &config, inliers);
+    let (n, epnp) = epnp_on_maps(model, arena.as_slice(), &roi, scene, points, inliers)?;
     let t5 = counter();
 
-    // The other crops overwrite the maps: EPnP has read them.
+    // The other crops overwrite the maps: the first crop's are read.
     let crops = crops.clamp(1, implicit::MAX_CROPS);
-    let mut mean = implicit::PoseMean::new();
+    let (mut mean, mut epnp_mean) = (implicit::PoseMean::new(), implicit::PoseMean::new());
     if let Ok(pose) = &network {
         mean.add(pose);
+    }
+    if let Ok(solution) = &epnp {
+        epnp_mean.add(&solution.pose);
     }
     for shifted in (1..crops).filter_map(|k| implicit::averaging_crop(&roi, k)) {
         load_crop(model, scene, &shifted, object, arena.as_mut_slice(), crop)?;
@@ -575,11 +596,13 @@ pub fn run(
         if let (_, Ok(pose)) = decoded(model, arena.as_slice(), &shifted, scene)? {
             mean.add(&pose);
         }
+        if let (_, Ok(solution)) = epnp_on_maps(model, arena.as_slice(), &shifted, scene, points, inliers)? {
+            epnp_mean.add(&solution.pose);
+        }
     }
-    let averaged = mean.mean();
-    let pnp_pose = epnp.as_ref().ok().map(|s| &s.pose);
+    let (averaged, epnp_averaged) = (mean.mean(), epnp_mean.mean());
     let symmetric = implicit::SYMMETRIC.get(object).copied().unwrap_or(false);
-    let fused = averaged.as_ref().map(|n| implicit::fuse_pose(n, pnp_pose, symmetric));
+    let fused = averaged.as_ref().map(|n| implicit::fuse_pose(n, epnp_averaged.as_ref(), symmetric));
     let t6 = counter();
 
     let d = |a: u64, b: u64| b.saturating_sub(a);
@@ -591,6 +614,7 @@ pub fn run(
         network,
         crops,
         averaged,
+        epnp_averaged,
         correspondences: n,
         epnp,
         fused,
@@ -716,17 +740,22 @@ mod tests {
         let (network, mean) = (single.network.unwrap(), single.averaged.unwrap());
         assert_eq!(mean.translation, network.translation);
         assert!(orbpose_core::rotation::angle_between(&mean.rotation, &network.rotation) < 1e-3);
-        // Five crops: a mean near, but not at, the first crop's pose.
+        let (epnp, epnp_mean) = (single.epnp.unwrap().pose, single.epnp_averaged.unwrap());
+        assert_eq!(epnp_mean.translation, epnp.translation);
+        // Five crops: means near, but not at, the first crop's poses.
+        let epnp_averaged = first.epnp_averaged.unwrap();
+        assert_ne!(epnp_averaged, epnp_mean);
+        assert!((epnp_averaged.translation[2] / epnp.translation[2] - 1.0).abs() < 0.1, "{epnp_averaged:?}");
         let averaged = first.averaged.unwrap();
         assert_ne!(averaged, mean);
         let depth = |p: &RigidPose| p.translation[2];
         assert!((depth(&averaged) / depth(&network) - 1.0).abs() < 0.1, "{averaged:?} vs {network:?}");
         assert_eq!(run(None, &model, &scene, 99, host.buffers(), || 0).unwrap().crops, implicit::MAX_CROPS);
-        // Fused: the mean pose, or EPnP's rotation with a translation
-        // between the two.
+        // Fused: the mean pose, or EPnP's mean rotation with a translation
+        // between the two means.
         let (network, fused) = (averaged, first.fused.unwrap());
         if fused != network {
-            let epnp = first.epnp.unwrap().pose;
+            let epnp = first.epnp_averaged.unwrap();
             assert_eq!(fused.rotation, epnp.rotation);
             for k in 0..3 {
                 let (lo, hi) =

@@ -21,7 +21,7 @@
 //! ...
 //! flight.frames=7 poses=3 ... expected=yes
 //! implicit.validate_instructions=<validating the implicit-pose blob>
-//! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n> crops=<k> averaged=<R>,<t> fused=<R>,<t>
+//! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n> crops=<k> averaged=<R>,<t> epnp_averaged=<R>,<t> fused=<R>,<t>
 //! implicit.instructions=<detect>,<crop>,<maps>,<dp-pnp>,<decode>,<epnp>,<averaging>
 //! result=pass
 //! ```
@@ -30,7 +30,8 @@
 //! source is `scene`, `detected:<class>,<logit>,<x0>,<y0>,<x1>,<y1>` or
 //! `missed:<detections of other classes>`; `network=` or `epnp=` say
 //! `error <message>` when that estimate failed, `averaged=none` and
-//! `fused=none` when no crop's pose decoded.)
+//! `fused=none` when no crop's pose decoded, `epnp_averaged=none` when
+//! EPnP found none.)
 //!
 //! Pose and confidence are `f32` in Rust's `{}` form, the shortest text that
 //! reads back as the same value, so equal text means equal bits on every
@@ -170,7 +171,9 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
         Err(e) => write!(out, "error {e} inliers=0/{}", report.correspondences)?,
     }
     write!(out, " crops={}", report.crops)?;
-    for (key, pose) in [(" averaged=", &report.averaged), (" fused=", &report.fused)] {
+    for (key, pose) in
+        [(" averaged=", &report.averaged), (" epnp_averaged=", &report.epnp_averaged), (" fused=", &report.fused)]
+    {
         out.write_str(key)?;
         match pose {
             Some(pose) => write_rigid(out, pose)?,

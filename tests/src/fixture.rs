@@ -234,13 +234,14 @@ impl ImplicitFixture {
         match report {
             Ok(r) => format!(
                 "ADD{} threshold {threshold:.0} mm; network error {:?} mm (mean over {} crops {:?} mm), EPnP error \
-                 {:?} mm on {} correspondences, fused error {:?} mm",
+                 {:?} mm on {} correspondences (mean {:?} mm), fused error {:?} mm",
                 if self.symmetric { "-S" } else { "" },
                 r.network.as_ref().ok().and_then(|p| self.add_mm(p)),
                 r.crops,
                 r.averaged.as_ref().and_then(|p| self.add_mm(p)),
                 r.epnp.as_ref().ok().and_then(|s| self.add_mm(&s.pose)),
                 r.correspondences,
+                r.epnp_averaged.as_ref().and_then(|p| self.add_mm(p)),
                 r.fused.as_ref().and_then(|p| self.add_mm(p)),
             ),
             Err(e) => format!("error: {e}"),

@@ -363,7 +363,9 @@ pub fn decode_pose(rt: &[f32; 12], roi: &Roi, camera: &Camera, diameter: f32) ->
 pub const MAX_CROPS: usize = 5;
 /// The crops the shipped pipeline averages (`orbpose eval-implicit
 /// --crops`): on the selection set, float, fused single / multi-object
-/// ADD(-S) 88.0 / 44.3 % with one crop, 88.7 / 46.2 % with five (README).
+/// ADD(-S) 88.0 / 44.3 % with one crop, 88.7 / 46.2 % with the network's
+/// pose averaged over five, 90.3 / 47.4 % with EPnP's too and the
+/// symmetric object's pose the network's (README).
 pub const CROPS: usize = MAX_CROPS;
 const _: () = assert!(CROPS >= 1 && CROPS <= MAX_CROPS);
 /// The shift of [`averaging_crop`]'s crops, in ROI sides: within the
@@ -373,9 +375,9 @@ pub const CROP_SHIFT: f32 = 0.1;
 
 /// The `k`-th crop of test-time averaging around `roi`: `k = 0` is `roi`
 /// itself, 1 to 4 are `roi` shifted by [`CROP_SHIFT`] sides right, left,
-/// down and up. The network's pose on each, decoded in its own crop, is an
-/// estimate of the same pose with partly separate errors; [`PoseMean`]
-/// averages them (GDR-Net trains on such shifted crops, so they are in
+/// down and up. The network's pose on each, decoded in its own crop, and
+/// EPnP's on each crop's maps are estimates of the same pose with partly
+/// separate errors; [`PoseMean`] averages each kind (GDR-Net trains on such shifted crops, so they are in
 /// distribution). `None` for `k ≥` [`MAX_CROPS`] or a shifted crop that is
 /// not a valid [`Roi`].
 #[must_use]

@@ -11,8 +11,8 @@
 //! 1.5, no jitter), or from the detector's boxes: the ground-truth ones
 //! score the pose network alone. With `crops > 1` the network's pose is
 //! the mean over the box's crop and shifted copies of it
-//! ([`implicit::averaging_crop`], [`PoseMean`]), as the boards compute it;
-//! EPnP reads the box's crop's maps.
+//! ([`implicit::averaging_crop`], [`PoseMean`]), as the boards compute it,
+//! and so is EPnP's (each crop's on that crop's maps).
 
 use orbpose_core::model::implicit::{self, MASK_OUTPUT, PoseMean, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
 use orbpose_core::model::{Arch, ValidatedModel};
@@ -76,8 +76,9 @@ pub struct InstanceResult {
     /// The network's pose, the mean over the averaging crops whose pose
     /// decoded ([`evaluate`]'s `crops`); none if none did.
     pub network: Option<RigidPose>,
-    /// EPnP + RANSAC + refinement on the predicted correspondences, if it
-    /// found a pose.
+    /// EPnP + RANSAC + refinement on the predicted correspondences, the
+    /// mean over the averaging crops where it found a pose; none if it
+    /// found none.
     pub epnp: Option<RigidPose>,
     /// The two combined ([`implicit::fuse_pose`]): for an object without a
     /// symmetry axis EPnP's rotation with the mean of the two translations
@@ -248,25 +249,27 @@ pub fn evaluate_with(
         let sample = roi_sample(set, i, roi, &images[inst.pair], size)?;
         let out = predict(i, &sample, inst.object)?;
         let points = correspondences(&out, &roi, cells, model.half_extent)?;
-        // The network's pose: the mean over the averaging crops (the first
-        // is `roi`, whose maps EPnP reads).
-        let mut mean = PoseMean::new();
-        if let Ok(pose) = decode_pose(&out.rt, &roi, &camera, model.diameter_m) {
-            mean.add(&pose);
-        }
+        // The network's pose and EPnP's, each the mean over the averaging
+        // crops (the first is `roi`, whose maps the map figures score).
+        let (mut mean, mut epnp_mean) = (PoseMean::new(), PoseMean::new());
+        let mut read = |out: &PoseOutputs, roi: &Roi, points: &[Correspondence]| {
+            if let Ok(pose) = decode_pose(&out.rt, roi, &camera, model.diameter_m) {
+                mean.add(&pose);
+            }
+            // Inliers within one output cell (at least 2 px): the
+            // correspondences' own resolution.
+            let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
+            if let Ok(solution) = pnp::ransac(points, &camera, &config, &mut vec![false; points.len()]) {
+                epnp_mean.add(&solution.pose);
+            }
+        };
+        read(&out, &roi, &points);
         for k in 1..crops {
             let Some(shifted) = implicit::averaging_crop(&roi, k) else { continue };
             let out = predict(i, &roi_sample(set, i, shifted, &images[inst.pair], size)?, inst.object)?;
-            if let Ok(pose) = decode_pose(&out.rt, &shifted, &camera, model.diameter_m) {
-                mean.add(&pose);
-            }
+            read(&out, &shifted, &correspondences(&out, &shifted, cells, model.half_extent)?);
         }
-        let network = mean.mean();
-        let mut inliers = vec![false; points.len()];
-        // Inliers within one output cell (at least 2 px): the correspondences'
-        // own resolution.
-        let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
-        let epnp = pnp::ransac(&points, &camera, &config, &mut inliers).ok().map(|s| s.pose);
+        let (network, epnp) = (mean.mean(), epnp_mean.mean());
         let fused = network.map(|n| implicit::fuse_pose(&n, epnp.as_ref(), model.symmetric));
         // The XYZ targets as trained: canonical for the symmetric object.
         let maps = map_errors(&out, &prepare(set, inst, sample).sample, model.half_extent);
