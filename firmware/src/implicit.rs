@@ -55,7 +55,7 @@ use orbpose_core::model::implicit::{
 };
 use orbpose_core::model::pipeline::centre_pixel;
 use orbpose_core::model::{ModelError, Plan, TensorQuant, ValidatedModel, blob};
-use orbpose_core::pnp::{self, Correspondence, PnpError, PnpSolution, RansacConfig};
+use orbpose_core::pnp::{self, Correspondence, PnpError, PnpSolution};
 use orbpose_core::pose::{Camera, RigidPose};
 use orbpose_core::roi::{self, Roi, RoiError, ZOOM_SCALE};
 
@@ -517,7 +517,7 @@ fn epnp_on_maps(
     let maps = implicit::Maps { mask, xyz, cells: CELLS };
     let n = implicit::correspondences(maps, deq(mq), deq(xq), roi, scene.target.half_extent, points)
         .map_err(|_| ImplicitError::Shape)?;
-    let config = RansacConfig { threshold_px: (roi.side / CELLS as f32).max(2.0), ..RansacConfig::DEFAULT };
+    let config = implicit::crop_ransac_config(roi, CELLS);
     let (points, inliers) = (points.get(..n).unwrap_or(&[]), inliers.get_mut(..n).unwrap_or(&mut []));
     Ok((n, pnp::ransac(points, &scene.camera, &config, inliers)))
 }
@@ -590,7 +590,7 @@ pub fn run(
     if let Ok(solution) = &epnp {
         epnp_mean.add(&solution.pose);
     }
-    for shifted in (1..crops).filter_map(|k| implicit::averaging_crop(&roi, k)) {
+    for shifted in implicit::other_averaging_crops(&roi, crops) {
         load_crop(model, scene, &shifted, object, arena.as_mut_slice(), crop)?;
         model.run(arena.as_mut_slice())?;
         if let (_, Ok(pose)) = decoded(model, arena.as_slice(), &shifted, scene)? {

@@ -38,7 +38,7 @@
 
 use super::arch::{Arch, Fused, TensorId};
 use crate::layout::Shape;
-use crate::pnp::Correspondence;
+use crate::pnp::{Correspondence, RansacConfig};
 use crate::pose::{Camera, Mat3, RigidPose, egocentric};
 use crate::roi::Roi;
 use crate::rotation::{self, RotationError};
@@ -385,6 +385,21 @@ pub fn averaging_crop(roi: &Roi, k: usize) -> Option<Roi> {
     let (dx, dy) = [(0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)].get(k).copied()?;
     let d = CROP_SHIFT * roi.side;
     Roi::new(roi.cx + dx * d, roi.cy + dy * d, roi.side).ok()
+}
+
+/// The averaging crops after the first (`roi` itself) of `crops` in all:
+/// [`averaging_crop`] `1..crops`, the invalid ones left out.
+pub fn other_averaging_crops(roi: &Roi, crops: usize) -> impl Iterator<Item = Roi> + '_ {
+    (1..crops).filter_map(move |k| averaging_crop(roi, k))
+}
+
+/// RANSAC's settings for EPnP on the [`correspondences`] of one crop of
+/// `cells × cells` cells over `roi`: inliers within one cell (at least
+/// 2 px), the correspondences' own resolution. The boards and `orbpose
+/// eval-implicit` both use it.
+#[must_use]
+pub fn crop_ransac_config(roi: &Roi, cells: usize) -> RansacConfig {
+    RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT }
 }
 
 /// The mean of several estimates of one pose: the translations' mean and

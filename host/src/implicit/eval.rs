@@ -16,7 +16,7 @@
 
 use orbpose_core::model::implicit::{self, MASK_OUTPUT, PoseMean, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT, decode_pose};
 use orbpose_core::model::{Arch, ValidatedModel};
-use orbpose_core::pnp::{self, Correspondence, RansacConfig};
+use orbpose_core::pnp::{self, Correspondence};
 use orbpose_core::pose::{Camera, RigidPose};
 use orbpose_core::roi::Roi;
 use serde_json::{Value, json};
@@ -256,16 +256,13 @@ pub fn evaluate_with(
             if let Ok(pose) = decode_pose(&out.rt, roi, &camera, model.diameter_m) {
                 mean.add(&pose);
             }
-            // Inliers within one output cell (at least 2 px): the
-            // correspondences' own resolution.
-            let config = RansacConfig { threshold_px: (roi.side / cells as f32).max(2.0), ..RansacConfig::DEFAULT };
+            let config = implicit::crop_ransac_config(roi, cells);
             if let Ok(solution) = pnp::ransac(points, &camera, &config, &mut vec![false; points.len()]) {
                 epnp_mean.add(&solution.pose);
             }
         };
         read(&out, &roi, &points);
-        for k in 1..crops {
-            let Some(shifted) = implicit::averaging_crop(&roi, k) else { continue };
+        for shifted in implicit::other_averaging_crops(&roi, crops) {
             let out = predict(i, &roi_sample(set, i, shifted, &images[inst.pair], size)?, inst.object)?;
             read(&out, &shifted, &correspondences(&out, &shifted, cells, model.half_extent)?);
         }
