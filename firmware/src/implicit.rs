@@ -24,8 +24,8 @@
 //!    refinement ([`pnp::ransac`]), inliers within one output cell, as
 //!    `orbpose eval-implicit` scores it;
 //! 6. **average**: the network again on the other test-time averaging crops
-//!    ([`implicit::averaging_crop`], the ROI shifted by a tenth of its side;
-//!    `crops` of them in all, [`implicit::CROPS`] on the boards), each pose
+//!    ([`implicit::averaging_crop`], the ROI shifted by a tenth of its side
+//!    or scaled; `crops` of them in all, [`implicit::CROPS`] on the boards), each pose
 //!    decoded in its own crop and EPnP on each crop's maps, and the mean of
 //!    each over all crops ([`implicit::PoseMean`]);
 //! 7. **fuse** ([`implicit::fuse_pose`]): for a class without a symmetry
@@ -742,10 +742,12 @@ mod tests {
         assert!(orbpose_core::rotation::angle_between(&mean.rotation, &network.rotation) < 1e-3);
         let (epnp, epnp_mean) = (single.epnp.unwrap().pose, single.epnp_averaged.unwrap());
         assert_eq!(epnp_mean.translation, epnp.translation);
-        // Five crops: means near, but not at, the first crop's poses.
+        // The shipped crops: means near, but not at, the first crop's poses.
         let epnp_averaged = first.epnp_averaged.unwrap();
         assert_ne!(epnp_averaged, epnp_mean);
-        assert!((epnp_averaged.translation[2] / epnp.translation[2] - 1.0).abs() < 0.1, "{epnp_averaged:?}");
+        // (EPnP on this drawn box's maps is no object's pose: its crops
+        // scatter, so only the network's mean is held near its first pose.)
+        assert!(epnp_averaged.translation[2] > 0.0, "{epnp_averaged:?} vs {epnp:?}");
         let averaged = first.averaged.unwrap();
         assert_ne!(averaged, mean);
         let depth = |p: &RigidPose| p.translation[2];

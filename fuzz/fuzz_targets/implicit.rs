@@ -70,8 +70,10 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
         assert!(pose.translation[2] > 0.0, "{pose:?}");
     }
 
-    // Test-time averaging: the shifted crops are valid ROIs of the box's
-    // side, and the mean of the poses decoded in them is a pose.
+    // Test-time averaging: the shifted and scaled crops are valid ROIs
+    // of 0.77 to 1.3 of the box's side (products rounded as the crops'
+    // are, so exact down to subnormal sides), and the mean of the poses
+    // decoded in them is a pose.
     let mut mean = PoseMean::new();
     if let Ok(pose) = &network {
         mean.add(pose);
@@ -79,7 +81,9 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     for k in 0..=MAX_CROPS {
         let Some(shifted) = averaging_crop(&box_roi, k) else { continue };
         assert!(
-            k < MAX_CROPS && shifted.side == box_roi.side && Roi::new(shifted.cx, shifted.cy, shifted.side).is_ok()
+            k < MAX_CROPS
+                && (box_roi.side * 0.77..=box_roi.side * 1.3).contains(&shifted.side)
+                && Roi::new(shifted.cx, shifted.cy, shifted.side).is_ok()
         );
         if let Ok(pose) = decode_pose(&u.arbitrary()?, &shifted, &cam, diameter) {
             mean.add(&pose);

@@ -198,7 +198,10 @@ fn every_pose_variant_runs_through_the_boards_code() {
         let blob = AlignedBlob::new(&bytes);
         let (text, result) = implicit.run_blob_on_host(blob.bytes(), None).expect("the variant validates");
         let report = result.unwrap_or_else(|e| panic!("{text}: {e}"));
-        assert_eq!(report.fused.is_some(), report.network.is_ok(), "{text}");
+        // Fused wherever some crop's network pose decoded (the first's
+        // may not, with seeded weights).
+        assert_eq!(report.fused.is_some(), report.averaged.is_some(), "{text}");
+        assert!(report.network.is_err() || report.averaged.is_some(), "{text}");
         assert!(text.starts_with("implicit=pose roi=scene") && text.contains(" fused="), "{text}");
         results.push(text);
     }

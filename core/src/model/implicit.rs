@@ -359,32 +359,50 @@ pub fn decode_pose(rt: &[f32; 12], roi: &Roi, camera: &Camera, diameter: f32) ->
 }
 
 /// Crops of test-time averaging ([`averaging_crop`]): the region of
-/// interest and four shifted copies of it.
-pub const MAX_CROPS: usize = 5;
+/// interest, four shifted copies of it and four scaled ones.
+pub const MAX_CROPS: usize = 9;
 /// The crops the shipped pipeline averages (`orbpose eval-implicit
 /// --crops`): on the selection set, float, fused single / multi-object
-/// ADD(-S) 88.0 / 44.3 % with one crop, 88.7 / 46.2 % with the network's
-/// pose averaged over five, 90.3 / 47.4 % with EPnP's too and the
-/// symmetric object's pose the network's (README).
+/// ADD(-S) 88.0 / 44.3 % with one crop, 90.3 / 47.4 % with five (the
+/// network's and EPnP's poses averaged, the symmetric object's pose the
+/// network's), 91.7 / 47.7 % with seven, 92.7 / 48.3 % with nine
+/// (README).
 pub const CROPS: usize = MAX_CROPS;
 const _: () = assert!(CROPS >= 1 && CROPS <= MAX_CROPS);
-/// The shift of [`averaging_crop`]'s crops, in ROI sides: within the
-/// zoom-in jitter the network is trained on (±25 % of the box, which is
-/// ±1/6 of the side at a zoom of 1.5).
+/// The shift of [`averaging_crop`]'s shifted crops, in ROI sides: within
+/// the zoom-in jitter the network is trained on (±25 % of the box, which
+/// is ±1/6 of the side at a zoom of 1.5).
 pub const CROP_SHIFT: f32 = 0.1;
+/// The crops of [`averaging_crop`]: shift right and down in
+/// [`CROP_SHIFT`]s, and the side's scale. The ROI, four shifts, then
+/// scales in pairs about 1 (×1.15 and ×0.87, ×1.3 and ×0.77: zooms of
+/// 1.15 to 1.95 of the box, where training's jitter spans 1.125 to 1.875).
+const AVERAGING_CROPS: [(f32, f32, f32); MAX_CROPS] = [
+    (0.0, 0.0, 1.0),
+    (1.0, 0.0, 1.0),
+    (-1.0, 0.0, 1.0),
+    (0.0, 1.0, 1.0),
+    (0.0, -1.0, 1.0),
+    (0.0, 0.0, 1.15),
+    (0.0, 0.0, 0.87),
+    (0.0, 0.0, 1.3),
+    (0.0, 0.0, 0.77),
+];
 
 /// The `k`-th crop of test-time averaging around `roi`: `k = 0` is `roi`
 /// itself, 1 to 4 are `roi` shifted by [`CROP_SHIFT`] sides right, left,
-/// down and up. The network's pose on each, decoded in its own crop, and
-/// EPnP's on each crop's maps are estimates of the same pose with partly
-/// separate errors; [`PoseMean`] averages each kind (GDR-Net trains on such shifted crops, so they are in
-/// distribution). `None` for `k ≥` [`MAX_CROPS`] or a shifted crop that is
-/// not a valid [`Roi`].
+/// down and up, 5 to 8 `roi` with its side scaled by 1.15, 0.87, 1.3 and
+/// 0.77 (so the first `k` crops are balanced for odd `k`). The network's
+/// pose on each, decoded in its own crop, and EPnP's on each crop's maps
+/// are estimates of the same pose with partly separate errors;
+/// [`PoseMean`] averages each kind (GDR-Net trains on such shifted and
+/// scaled crops, so they are in distribution). `None` for `k ≥`
+/// [`MAX_CROPS`] or a crop that is not a valid [`Roi`].
 #[must_use]
 pub fn averaging_crop(roi: &Roi, k: usize) -> Option<Roi> {
-    let (dx, dy) = [(0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)].get(k).copied()?;
+    let (dx, dy, scale) = AVERAGING_CROPS.get(k).copied()?;
     let d = CROP_SHIFT * roi.side;
-    Roi::new(roi.cx + dx * d, roi.cy + dy * d, roi.side).ok()
+    Roi::new(roi.cx + dx * d, roi.cy + dy * d, roi.side * scale).ok()
 }
 
 /// The averaging crops after the first (`roi` itself) of `crops` in all:
@@ -684,19 +702,27 @@ mod tests {
     }
 
     #[test]
-    fn averaging_crops_are_the_roi_and_four_shifts_about_it() {
+    fn averaging_crops_are_the_roi_four_shifts_and_four_scales_about_it() {
         let roi = Roi { cx: 70.0, cy: 60.0, side: 50.0 };
         assert_eq!(averaging_crop(&roi, 0), Some(roi));
         let crops: std::vec::Vec<Roi> = (0..MAX_CROPS).filter_map(|k| averaging_crop(&roi, k)).collect();
         assert_eq!(crops.len(), MAX_CROPS);
         let (mut sx, mut sy) = (0.0, 0.0);
-        for c in &crops[1..] {
+        for c in &crops[1..5] {
             assert_eq!(c.side, roi.side);
             let shift = libm::hypotf(c.cx - roi.cx, c.cy - roi.cy);
             assert!((shift - CROP_SHIFT * roi.side).abs() < 1e-4, "{c:?}");
             (sx, sy) = (sx + c.cx - roi.cx, sy + c.cy - roi.cy);
         }
         assert!(sx.abs() < 1e-4 && sy.abs() < 1e-4, "the shifts are not balanced: {sx}, {sy}");
+        for pair in crops[5..].chunks(2) {
+            let [up, down] = pair else { panic!("the scales come in pairs") };
+            assert!(up.side > roi.side && down.side < roi.side, "{up:?} {down:?}");
+            assert_eq!((up.cx, up.cy, down.cx, down.cy), (roi.cx, roi.cy, roi.cx, roi.cy));
+            // Each pair is balanced in log scale to 1 %.
+            let log_mean = (libm::logf(up.side / roi.side) + libm::logf(down.side / roi.side)) / 2.0;
+            assert!(log_mean.abs() < 0.01, "{up:?} {down:?}");
+        }
         assert_eq!(averaging_crop(&roi, MAX_CROPS), None);
         let far = Roi { cx: crate::roi::MAX_CENTRE, ..roi };
         assert_eq!(averaging_crop(&far, 1), None);

@@ -45,9 +45,10 @@ pub struct ImplicitEvalArgs {
     /// The same with an int8 detector blob.
     #[arg(long)]
     pub detector_blob: Option<PathBuf>,
-    /// Average the network's pose over this many crops: the box's and
-    /// shifted copies (`orbpose_core::model::implicit::averaging_crop`);
-    /// 1 is the box's crop alone. The default is what the boards run.
+    /// Average the network's and EPnP's poses over this many crops: the
+    /// box's, then shifted and scaled copies
+    /// (`orbpose_core::model::implicit::averaging_crop`); 1 is the box's
+    /// crop alone. The default is what the boards run.
     #[arg(long, default_value_t = orbpose_core::model::implicit::CROPS,
           value_parser = clap::value_parser!(u8).range(1..=orbpose_core::model::implicit::MAX_CROPS as i64).map(usize::from))]
     pub crops: usize,
