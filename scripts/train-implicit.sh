@@ -75,6 +75,10 @@ gt=(--regions 16 --downscale 4 --quiet)
     --count 300 --objects multi "${gt[@]}"
 [ -f "$work/render40/manifest.json" ] || "${orbpose[@]}" render --out "$work/render40" --split test --seed 4 \
     --count 40 --objects multi "${gt[@]}"
+# The pose blob's calibration scenes: training seed 3, which no shipped
+# stage trained on (the first 256 of its 6,000-scene render, the same scenes).
+[ -f "$work/calib/manifest.json" ] || "${orbpose[@]}" render --out "$work/calib" --split train --seed 3 \
+    --count 256 --objects multi "${gt[@]}"
 
 # The paper's loss weights (the defaults) at 1e-3, then at 2e-4: at 1e-3 the
 # pose swung from epoch to epoch (int8 single-object ADD 25.0 % after epoch
@@ -126,10 +130,13 @@ cp "$work/second-mean.safetensors" "$ckpt/implicit-pose.safetensors"
 cp "$work/second-mean.json" "$ckpt/implicit-pose.json"
 cp "$work/detect.safetensors" "$ckpt/implicit-detect.safetensors"
 cp "$work/detect.json" "$ckpt/implicit-detect.json"
-for net in "$model:pose" implicit-detect:detect; do
-    "${orbpose[@]}" quantize --model "${net%%:*}" --checkpoint "$ckpt/implicit-${net#*:}.safetensors" \
-        --calibration "$work/train" "${fusion[@]}" --out "weights/blobs/implicit-${net#*:}.blob"
-done
+# The pose network on 256 calibration scenes with bias correction (selection
+# set, int8, nine crops: 92.7 / 48.3 % against 92.0 / 46.3 % on the 64 first
+# training scenes without it), the detector as it shipped.
+"${orbpose[@]}" quantize --model "$model" --checkpoint "$ckpt/implicit-pose.safetensors" "${fusion[@]}" \
+    --calibration "$work/calib" --images 256 --bias-correction --out weights/blobs/implicit-pose.blob
+"${orbpose[@]}" quantize --model implicit-detect --checkpoint "$ckpt/implicit-detect.safetensors" \
+    --calibration "$work/train" "${fusion[@]}" --out weights/blobs/implicit-detect.blob
 
 blob=(--blob weights/blobs/implicit-pose.blob "${fusion[@]}")
 "${orbpose[@]}" eval-implicit --data "$work/test-single" "${blob[@]}" --json >weights/blobs/implicit-eval-single.json
