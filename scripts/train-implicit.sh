@@ -131,7 +131,7 @@ cp "$work/second-mean.json" "$ckpt/implicit-pose.json"
 cp "$work/detect.safetensors" "$ckpt/implicit-detect.safetensors"
 cp "$work/detect.json" "$ckpt/implicit-detect.json"
 # The pose network on 256 calibration scenes with bias correction (selection
-# set, int8, nine crops: 92.7 / 48.3 % against 92.0 / 46.3 % on the 64 first
+# set, int8, nine crops: 92.7 / 48.0 % against 92.3 / 45.0 % on the 64 first
 # training scenes without it), the detector as it shipped.
 "${orbpose[@]}" quantize --model "$model" --checkpoint "$ckpt/implicit-pose.safetensors" "${fusion[@]}" \
     --calibration "$work/calib" --images 256 --bias-correction --out weights/blobs/implicit-pose.blob
