@@ -13,8 +13,8 @@
 use arbitrary::{Arbitrary, Unstructured};
 use libfuzzer_sys::fuzz_target;
 use orbpose_core::model::implicit::{
-    Detection, DetectorMaps, MAX_CROPS, MAX_DETECTIONS, Maps, OBJECTS, PoseMean, averaging_crop, correspondences,
-    decode_pose, detections, fuse_pose,
+    AVERAGING_CROPS, Detection, DetectorMaps, MAX_CROPS, MAX_DETECTIONS, Maps, OBJECTS, PoseMean, averaging_crop,
+    correspondences, decode_pose, detections, fuse_pose,
 };
 use orbpose_core::pnp::{Correspondence, RansacConfig, fuse, ransac};
 use orbpose_core::pose::{Camera, Mat3, RigidPose};
@@ -71,9 +71,11 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     }
 
     // Test-time averaging: the shifted and scaled crops are valid ROIs
-    // of 0.77 to 1.3 of the box's side (products rounded as the crops'
-    // are, so exact down to subnormal sides), and the mean of the poses
-    // decoded in them is a pose.
+    // between the table's smallest and largest scale of the box's side
+    // (products rounded as the crops' are, so exact down to subnormal
+    // sides), and the mean of the poses decoded in them is a pose.
+    let scales = AVERAGING_CROPS.map(|(_, _, scale)| scale);
+    let (small, large) = scales.iter().fold((f32::MAX, f32::MIN), |(lo, hi), &s| (lo.min(s), hi.max(s)));
     let mut mean = PoseMean::new();
     if let Ok(pose) = &network {
         mean.add(pose);
@@ -82,7 +84,7 @@ fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
         let Some(shifted) = averaging_crop(&box_roi, k) else { continue };
         assert!(
             k < MAX_CROPS
-                && (box_roi.side * 0.77..=box_roi.side * 1.3).contains(&shifted.side)
+                && (box_roi.side * small..=box_roi.side * large).contains(&shifted.side)
                 && Roi::new(shifted.cx, shifted.cy, shifted.side).is_ok()
         );
         if let Ok(pose) = decode_pose(&u.arbitrary()?, &shifted, &cam, diameter) {

@@ -377,7 +377,7 @@ pub const CROP_SHIFT: f32 = 0.1;
 /// [`CROP_SHIFT`]s, and the side's scale. The ROI, four shifts, then
 /// scales in pairs about 1 (×1.15 and ×0.87, ×1.3 and ×0.77: zooms of
 /// 1.15 to 1.95 of the box, where training's jitter spans 1.125 to 1.875).
-const AVERAGING_CROPS: [(f32, f32, f32); MAX_CROPS] = [
+pub const AVERAGING_CROPS: [(f32, f32, f32); MAX_CROPS] = [
     (0.0, 0.0, 1.0),
     (1.0, 0.0, 1.0),
     (-1.0, 0.0, 1.0),
