@@ -8,22 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 fuzz_seconds=${ORBPOSE_FUZZ_SECONDS:-12}
-embedded_targets=(thumbv7em-none-eabihf riscv32imac-unknown-none-elf)
-declare -A board_of=([thumbv7em-none-eabihf]=qemu-m7 [riscv32imac-unknown-none-elf]=qemu-rv32)
-# The firmware is built where the QEMU tests build it, so they reuse it.
-firmware_target_dir="$PWD/target/qemu"
-
-# clippy-driver is rustc with clippy's lints added: set as cargo's workspace
-# wrapper it lints every workspace crate it compiles and still emits the real
-# artifacts. `cargo clippy` does the same in check mode, so a clippy step
-# followed by a build compiles every crate twice; `linted cargo build|test`
-# lints (-D warnings) and builds in one pass. The QEMU tests' nested firmware
-# builds inherit the wrapper, so they reuse the linted firmware build.
-clippy_driver="$(rustc --print sysroot)/bin/clippy-driver"
-linted() { RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS=-Dwarnings "$@"; }
-
-started=$(date +%s)
-step() { printf '\n==> [%4ss] %s\n' "$(($(date +%s) - started))" "$*"; }
+source scripts/linted.sh
 
 step "setup: toolchain targets, QEMU, cargo-fuzz"
 bash scripts/setup.sh
@@ -32,41 +17,33 @@ step "format"
 cargo fmt --all --check
 cargo fmt --manifest-path fuzz/Cargo.toml --check
 
-for target in "${embedded_targets[@]}"; do
-    board=${board_of[$target]}
-    step "core is no_std + no alloc on $target; firmware $board links with no allocator (clippy)"
-    # Core alone (no features) in the firmware's target directory and
-    # profile, so that both share their dependencies' builds.
-    CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-core \
-        --target "$target" -- -D warnings
-    CARGO_TARGET_DIR="$firmware_target_dir" linted cargo build --locked --release -p orbpose-firmware \
-        --features "$board" --bins --target "$target"
-done
-
-# The real boards: built and linted, never run (boards/*/README.md). Each is
-# its own workspace whose .cargo/config.toml sets the target and the flash
-# runner, so cargo runs in its folder; they share one target directory.
-boards_target_dir="$PWD/target/boards"
-llvm_size="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/^host: //p')/bin/llvm-size"
-[ -x "$llvm_size" ] || llvm_size=llvm-size  # llvm-tools missing: the system one
-declare -A board_elf=([stm32h743]=thumbv7em-none-eabihf/release/orbpose-stm32h743
-                      [esp32p4]=riscv32imafc-unknown-none-elf/release/orbpose-esp32p4)
-for b in stm32h743 esp32p4; do
-    step "real board $b: format, release build with clippy (not run), section sizes"
-    (
-        cd "boards/$b"
-        export CARGO_TARGET_DIR="$boards_target_dir"
-        cargo fmt --check
-        linted cargo build --locked --release
-    )
-    python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
-done
+# The embedded, real-board and fuzz builds (scripts/build-targets.sh) run in
+# the background beside rustdoc and the host build and tests: each of the two
+# groups leaves a core idle for long stretches (fat LTO and one codegen unit
+# there; single-threaded tests and links here). Their log (its times count
+# from its own start) is shown, and their result checked, after the host
+# tests; if a step here fails first, the exit trap stops them.
+step "background: embedded core and firmware, real boards, fuzz build (log below, after the host tests)"
+targets_log=$(mktemp)
+setsid bash scripts/build-targets.sh </dev/null >"$targets_log" 2>&1 &
+targets_pid=$!
+trap 'kill -- -"$targets_pid" 2>/dev/null || true' EXIT
 
 step "rustdoc"
 RUSTDOCFLAGS="-D warnings" cargo doc --locked --workspace --no-deps
 
 step "host: build with clippy (all crates, tests and bins), then tests (unit, property, conformance, blob, int8-vs-float parity; figures shown)"
 linted cargo test --locked --workspace --exclude orbpose-tests -- --show-output
+
+step "background builds: waiting, then their log"
+targets_rc=0
+wait "$targets_pid" || targets_rc=$?
+sed 's/^/    | /' "$targets_log"
+rm -f "$targets_log"
+if [ "$targets_rc" != 0 ]; then
+    echo "background builds FAILED (exit $targets_rc): the log above says which"
+    exit 1
+fi
 
 step "tests: host-vs-QEMU parity (prints each board's instruction count)"
 # --workspace keeps the feature set of the step above (core's dev-dependencies
@@ -95,9 +72,8 @@ for name in ["vipe-fusion", "test-net"]:
         c = bytearray(b); c[at] ^= 1 << (i % 8); (d / f"{name}-flip{i}.blob").write_bytes(c)
 PY
 
-# All targets built in one cargo call, then run as many at a time as there
-# are cores (each libFuzzer run is one thread).
-cargo +nightly fuzz build --fuzz-dir fuzz
+# All targets were built in one cargo call (scripts/build-targets.sh); they
+# run as many at a time as there are cores (each libFuzzer run is one thread).
 fuzz_logs=$(mktemp -d)
 fuzz_one() {
     local rc=0

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# The builds of scripts/test-all.sh that need no host test result: core alone
+# and the QEMU firmware for both embedded targets, the two real-board crates,
+# and the fuzz targets. Each has a target directory of its own and is mostly
+# one long single-threaded stretch (fat LTO, one codegen unit, nine fuzz
+# binaries linked one after another), so test-all.sh runs this in the
+# background beside rustdoc and the host build, which it does not slow by
+# more than it fills their idle core. Runs alone too.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/linted.sh
+
+embedded_targets=(thumbv7em-none-eabihf riscv32imac-unknown-none-elf)
+declare -A board_of=([thumbv7em-none-eabihf]=qemu-m7 [riscv32imac-unknown-none-elf]=qemu-rv32)
+# The firmware is built where the QEMU tests build it, so they reuse it.
+firmware_target_dir="$PWD/target/qemu"
+
+for target in "${embedded_targets[@]}"; do
+    board=${board_of[$target]}
+    step "core is no_std + no alloc on $target; firmware $board links with no allocator (clippy)"
+    # Core alone (no features) in the firmware's target directory and
+    # profile, so that both share their dependencies' builds.
+    CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-core \
+        --target "$target" -- -D warnings
+    CARGO_TARGET_DIR="$firmware_target_dir" linted cargo build --locked --release -p orbpose-firmware \
+        --features "$board" --bins --target "$target"
+done
+
+# The real boards: built and linted, never run (boards/*/README.md). Each is
+# its own workspace whose .cargo/config.toml sets the target and the flash
+# runner, so cargo runs in its folder; they share one target directory.
+boards_target_dir="$PWD/target/boards"
+llvm_size="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/^host: //p')/bin/llvm-size"
+[ -x "$llvm_size" ] || llvm_size=llvm-size  # llvm-tools missing: the system one
+declare -A board_elf=([stm32h743]=thumbv7em-none-eabihf/release/orbpose-stm32h743
+                      [esp32p4]=riscv32imafc-unknown-none-elf/release/orbpose-esp32p4)
+for b in stm32h743 esp32p4; do
+    step "real board $b: format, release build with clippy (not run), section sizes"
+    (
+        cd "boards/$b"
+        export CARGO_TARGET_DIR="$boards_target_dir"
+        cargo fmt --check
+        linted cargo build --locked --release
+    )
+    python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
+done
+
+step "fuzz targets: build (nightly, sanitizers)"
+cargo +nightly fuzz build --fuzz-dir fuzz
+
+step "targets built"
