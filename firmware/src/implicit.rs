@@ -383,7 +383,10 @@ pub struct ImplicitReport {
     pub rt: [i8; 12],
     /// The network's decoded pose on the region of interest.
     pub network: Result<RigidPose, DecodeError>,
-    /// Crops averaged (the region of interest's among them).
+    /// Crops run and averaged, the region of interest's among them: the
+    /// count asked for (1 to [`implicit::MAX_CROPS`]) less the averaging
+    /// crops that are no valid [`Roi`] (an enlarged crop of a box already
+    /// near [`orbpose_core::roi::MAX_SIDE`]).
     pub crops: usize,
     /// The mean of the network's poses over the crops ([`implicit::PoseMean`]);
     /// none when no crop's pose decoded.
@@ -590,7 +593,9 @@ pub fn run(
     if let Ok(solution) = &epnp {
         epnp_mean.add(&solution.pose);
     }
+    let mut ran = 1;
     for shifted in implicit::other_averaging_crops(&roi, crops) {
+        ran += 1;
         load_crop(model, scene, &shifted, object, arena.as_mut_slice(), crop)?;
         model.run(arena.as_mut_slice())?;
         if let (_, Ok(pose)) = decoded(model, arena.as_slice(), &shifted, scene)? {
@@ -612,7 +617,7 @@ pub fn run(
         maps_crc: maps_crc.finalize(),
         rt,
         network,
-        crops,
+        crops: ran,
         averaged,
         epnp_averaged,
         correspondences: n,
@@ -754,6 +759,14 @@ mod tests {
         assert_ne!(averaged, mean);
         assert!(averaged.translation[2] > 0.0, "{averaged:?} vs {network:?}");
         assert_eq!(run(None, &model, &scene, 99, host.buffers(), || 0).unwrap().crops, implicit::MAX_CROPS);
+        // A box at the largest side: its two enlarged crops are no region
+        // of interest, so seven crops ran.
+        let bytes = scene_file(0, Roi { cx: 80.0, cy: 65.0, side: roi::MAX_SIDE });
+        let huge = Scene::parse(&bytes).unwrap();
+        let enlarged = implicit::AVERAGING_CROPS.iter().filter(|c| c.2 > 1.0).count();
+        assert_eq!(enlarged, 2);
+        let report = run(None, &model, &huge, implicit::CROPS, host.buffers(), || 0).unwrap();
+        assert_eq!(report.crops, implicit::CROPS - enlarged);
         // Fused: the mean pose, or EPnP's mean rotation with a translation
         // between the two means.
         let (network, fused) = (averaged, first.fused.unwrap());
