@@ -4,8 +4,8 @@
 # and the fuzz targets. Each has a target directory of its own and is mostly
 # one long single-threaded stretch (fat LTO, one codegen unit, nine fuzz
 # binaries linked one after another), so test-all.sh runs this in the
-# background beside rustdoc and the host build, which it does not slow by
-# more than it fills their idle core. Runs alone too.
+# background at the lowest priority, in the core time rustdoc and the host
+# build and tests leave idle. Runs alone too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/linted.sh

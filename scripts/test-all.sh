@@ -18,14 +18,17 @@ cargo fmt --all --check
 cargo fmt --manifest-path fuzz/Cargo.toml --check
 
 # The embedded, real-board and fuzz builds (scripts/build-targets.sh) run in
-# the background beside rustdoc and the host build and tests: each of the two
-# groups leaves a core idle for long stretches (fat LTO and one codegen unit
-# there; single-threaded tests and links here). Their log (its times count
-# from its own start) is shown, and their result checked, after the host
-# tests; if a step here fails first, the exit trap stops them.
+# the background beside rustdoc and the host build and tests, at the lowest
+# priority: the host build and tests are the longest chain, and they leave a
+# core idle for long stretches (candle-core and the host crate compiling
+# alone, single-threaded tests), which the background fills. At equal
+# priority the two fought for the cores and the cold run took 900 s, little
+# better than one after the other. Its log (times from its own start) is
+# shown, and its result checked, after the host tests; if a step here fails
+# first, the exit trap stops it.
 step "background: embedded core and firmware, real boards, fuzz build (log below, after the host tests)"
 targets_log=$(mktemp)
-setsid bash scripts/build-targets.sh </dev/null >"$targets_log" 2>&1 &
+setsid nice -n 19 bash scripts/build-targets.sh </dev/null >"$targets_log" 2>&1 &
 targets_pid=$!
 trap 'kill -- -"$targets_pid" 2>/dev/null || true' EXIT
 
