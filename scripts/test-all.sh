@@ -28,8 +28,14 @@ cargo fmt --manifest-path fuzz/Cargo.toml --check
 # first, the exit trap stops it.
 step "background: embedded core and firmware, real boards, fuzz build (log below, after the host tests)"
 targets_log=$(mktemp)
-setsid nice -n 19 bash scripts/build-targets.sh </dev/null >"$targets_log" 2>&1 &
+# Job control gives the job a process group of its own, for the trap's kill,
+# inside this session: a session of its own (setsid) would also be a
+# scheduler autogroup of its own where autogroups are on (as on the 2-core
+# machine), which gets an equal share of the cores whatever its nice value.
+set -m
+nice -n 19 bash scripts/build-targets.sh </dev/null >"$targets_log" 2>&1 &
 targets_pid=$!
+set +m
 trap 'kill -- -"$targets_pid" 2>/dev/null || true' EXIT
 
 step "rustdoc"
