@@ -19,6 +19,7 @@ use orbpose_core::model::{Arch, ValidatedModel};
 use orbpose_core::pnp::{self, Correspondence};
 use orbpose_core::pose::{Camera, RigidPose};
 use orbpose_core::roi::Roi;
+use rayon::prelude::*;
 use serde_json::{Value, json};
 
 use super::data::{GtSet, RoiSample, ZOOM_SCALE, roi_sample};
@@ -67,7 +68,7 @@ fn int8_outputs(model: &ValidatedModel<'_>, arena: &mut [i8], x: &[u8]) -> Resul
 }
 
 /// One instance's result.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct InstanceResult {
     /// Index in the set's instances.
     pub instance: usize,
@@ -179,111 +180,135 @@ pub fn evaluate(
     let objects = input.c - 3;
     match predictor {
         Predictor::Float(net) => {
-            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, |_, sample, object| {
+            let predict = |_: &mut (), _, sample: &RoiSample, object| {
                 float_outputs(net, &roi_input(&sample.image, object, objects), 1)?
                     .pop()
                     .ok_or_else(|| "no output".into())
-            })
+            };
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, || (), predict)
         }
         Predictor::Int8 { arch, blob } => {
-            // Validated once (it runs the model on a zero input), then run per crop.
-            let mut arena = vec![0i8; orbpose_core::model::Plan::new(arch).arena_len()];
-            let model =
-                ValidatedModel::new(arch, blob.bytes(), &mut arena).map_err(|e| format!("blob refused: {e}"))?;
-            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, |_, sample, object| {
-                int8_outputs(&model, &mut arena, &roi_input(&sample.image, object, objects))
-            })
+            // Validated once (it runs the model on a zero input), then run per
+            // crop, in an arena of each worker's own.
+            let arena_len = orbpose_core::model::Plan::new(arch).arena_len();
+            let model = ValidatedModel::new(arch, blob.bytes(), &mut vec![0i8; arena_len])
+                .map_err(|e| format!("blob refused: {e}"))?;
+            let predict = |arena: &mut Vec<i8>, _, sample: &RoiSample, object| {
+                int8_outputs(&model, arena, &roi_input(&sample.image, object, objects))
+            };
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, || vec![0i8; arena_len], predict)
         }
     }
 }
 
-/// [`evaluate`] with any `predict(instance, crop, object class)` that gives
-/// the outputs of a network of `size`-pixel crops and `cells`-cell maps.
+/// [`evaluate`] with any `predict(state, instance, crop, object class)`
+/// that gives the outputs of a network of `size`-pixel crops and
+/// `cells`-cell maps. The instances run in parallel (rayon), each worker
+/// with a `state` of its own from `init` (an int8 arena); the results are
+/// in instance order and do not depend on the thread count (each
+/// instance's RANSAC is seeded alone).
 ///
 /// # Errors
 /// Also for `crops` outside `1..=`[`implicit::MAX_CROPS`].
-pub fn evaluate_with(
+#[allow(clippy::too_many_arguments, reason = "evaluate's settings plus the predictor's two halves")]
+pub fn evaluate_with<S>(
     set: &GtSet,
     images: &[Vec<u8>],
     (size, cells): (usize, usize),
     min_visible: f32,
     boxes: Option<&[Option<[f32; 4]>]>,
     crops: usize,
-    mut predict: impl FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>,
+    init: impl Fn() -> S + Sync + Send,
+    predict: impl Fn(&mut S, usize, &RoiSample, usize) -> Result<PoseOutputs> + Sync + Send,
 ) -> Result<Vec<InstanceResult>> {
-    let camera = core_camera(set);
-    let mut results = Vec::new();
     if boxes.is_some_and(|b| b.len() != set.instances.len()) {
         return Err("one box (or miss) per instance is needed".into());
     }
     if !(1..=implicit::MAX_CROPS).contains(&crops) {
         return Err(format!("crops must be 1 to {}, not {crops}", implicit::MAX_CROPS));
     }
-    for i in trainable(set, min_visible) {
-        let inst = &set.instances[i];
-        let model = &set.objects[inst.object];
-        let mut truth = RigidPose { rotation: inst.rotation, translation: inst.translation };
-        if model.symmetric {
-            truth.rotation = canonical_rotation(&inst.rotation, inst.translation);
-        }
-        let chosen = match boxes {
-            None => Some(inst.visible_box.ok_or("instance without a box")?),
-            Some(b) => b[i],
-        };
-        let Some([x0, y0, x1, y1]) = chosen else {
-            results.push(InstanceResult {
-                instance: i,
-                truth,
-                network: None,
-                epnp: None,
-                fused: None,
-                correspondences: 0,
-                mask_iou: 0.0,
-                xyz_error_m: 0.0,
-                xyz_spread_ratio: 0.0,
-                detected: false,
-            });
-            continue;
-        };
-        let roi = Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(|e| e.to_string())?;
-        let sample = roi_sample(set, i, roi, &images[inst.pair], size)?;
-        let out = predict(i, &sample, inst.object)?;
-        let points = correspondences(&out, &roi, cells, model.half_extent)?;
-        // The network's pose and EPnP's, each the mean over the averaging
-        // crops (the first is `roi`, whose maps the map figures score).
-        let (mut mean, mut epnp_mean) = (PoseMean::new(), PoseMean::new());
-        let mut read = |out: &PoseOutputs, roi: &Roi, points: &[Correspondence]| {
-            if let Ok(pose) = decode_pose(&out.rt, roi, &camera, model.diameter_m) {
-                mean.add(&pose);
-            }
-            let config = implicit::crop_ransac_config(roi, cells);
-            if let Ok(solution) = pnp::ransac(points, &camera, &config, &mut vec![false; points.len()]) {
-                epnp_mean.add(&solution.pose);
-            }
-        };
-        read(&out, &roi, &points);
-        for shifted in implicit::other_averaging_crops(&roi, crops) {
-            let out = predict(i, &roi_sample(set, i, shifted, &images[inst.pair], size)?, inst.object)?;
-            read(&out, &shifted, &correspondences(&out, &shifted, cells, model.half_extent)?);
-        }
-        let (network, epnp) = (mean.mean(), epnp_mean.mean());
-        let fused = network.map(|n| implicit::fuse_pose(&n, epnp.as_ref(), model.symmetric));
-        // The XYZ targets as trained: canonical for the symmetric object.
-        let maps = map_errors(&out, &prepare(set, inst, sample).sample, model.half_extent);
-        results.push(InstanceResult {
+    trainable(set, min_visible)
+        .into_par_iter()
+        .map_init(init, |state, i| {
+            evaluate_one(set, images, (size, cells), boxes, crops, i, |i, sample, object| {
+                predict(state, i, sample, object)
+            })
+        })
+        .collect()
+}
+
+/// [`evaluate_with`] on instance `i`.
+fn evaluate_one(
+    set: &GtSet,
+    images: &[Vec<u8>],
+    (size, cells): (usize, usize),
+    boxes: Option<&[Option<[f32; 4]>]>,
+    crops: usize,
+    i: usize,
+    mut predict: impl FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>,
+) -> Result<InstanceResult> {
+    let camera = core_camera(set);
+    let inst = &set.instances[i];
+    let model = &set.objects[inst.object];
+    let mut truth = RigidPose { rotation: inst.rotation, translation: inst.translation };
+    if model.symmetric {
+        truth.rotation = canonical_rotation(&inst.rotation, inst.translation);
+    }
+    let chosen = match boxes {
+        None => Some(inst.visible_box.ok_or("instance without a box")?),
+        Some(b) => b[i],
+    };
+    let Some([x0, y0, x1, y1]) = chosen else {
+        return Ok(InstanceResult {
             instance: i,
             truth,
-            network,
-            epnp,
-            fused,
-            correspondences: points.len(),
-            mask_iou: maps.mask_iou,
-            xyz_error_m: maps.xyz_error_m,
-            xyz_spread_ratio: maps.xyz_spread_ratio,
-            detected: true,
+            network: None,
+            epnp: None,
+            fused: None,
+            correspondences: 0,
+            mask_iou: 0.0,
+            xyz_error_m: 0.0,
+            xyz_spread_ratio: 0.0,
+            detected: false,
         });
+    };
+    let roi = Roi::around_box(x0, y0, x1, y1, ZOOM_SCALE).map_err(|e| e.to_string())?;
+    let sample = roi_sample(set, i, roi, &images[inst.pair], size)?;
+    let out = predict(i, &sample, inst.object)?;
+    let points = correspondences(&out, &roi, cells, model.half_extent)?;
+    // The network's pose and EPnP's, each the mean over the averaging
+    // crops (the first is `roi`, whose maps the map figures score).
+    let (mut mean, mut epnp_mean) = (PoseMean::new(), PoseMean::new());
+    let mut read = |out: &PoseOutputs, roi: &Roi, points: &[Correspondence]| {
+        if let Ok(pose) = decode_pose(&out.rt, roi, &camera, model.diameter_m) {
+            mean.add(&pose);
+        }
+        let config = implicit::crop_ransac_config(roi, cells);
+        if let Ok(solution) = pnp::ransac(points, &camera, &config, &mut vec![false; points.len()]) {
+            epnp_mean.add(&solution.pose);
+        }
+    };
+    read(&out, &roi, &points);
+    for shifted in implicit::other_averaging_crops(&roi, crops) {
+        let out = predict(i, &roi_sample(set, i, shifted, &images[inst.pair], size)?, inst.object)?;
+        read(&out, &shifted, &correspondences(&out, &shifted, cells, model.half_extent)?);
     }
-    Ok(results)
+    let (network, epnp) = (mean.mean(), epnp_mean.mean());
+    let fused = network.map(|n| implicit::fuse_pose(&n, epnp.as_ref(), model.symmetric));
+    // The XYZ targets as trained: canonical for the symmetric object.
+    let maps = map_errors(&out, &prepare(set, inst, sample).sample, model.half_extent);
+    Ok(InstanceResult {
+        instance: i,
+        truth,
+        network,
+        epnp,
+        fused,
+        correspondences: points.len(),
+        mask_iou: maps.mask_iou,
+        xyz_error_m: maps.xyz_error_m,
+        xyz_spread_ratio: maps.xyz_spread_ratio,
+        detected: true,
+    })
 }
 
 /// ADD(-S) per object and overall for one estimate (`pick`), as JSON;
@@ -505,16 +530,45 @@ mod tests {
         }
     }
 
+    /// The instances run in parallel; one thread gives the same results,
+    /// in the same order (noisy maps, so RANSAC's sampling counts, and
+    /// nine crops).
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let (set, images) = rendered_set();
+        let noisy = |_: &mut (), i: usize, s: &RoiSample, _| {
+            let mut o = oracle(set, i, s);
+            for (k, v) in o.xyz.iter_mut().enumerate() {
+                *v += 0.05 * ((k * 7919 % 13) as f32 - 6.0);
+            }
+            Ok(o)
+        };
+        let run = || evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, implicit::MAX_CROPS, || (), noisy).unwrap();
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(run);
+        let many = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap().install(run);
+        assert!(one.len() >= 2 && one.iter().any(|r| r.epnp.is_some()), "{one:?}");
+        assert_eq!(one, many);
+    }
+
     /// A map at half the object's size: the spread ratio says so, per
     /// object, and the XYZ error is no longer zero.
     #[test]
     fn a_shrunk_map_has_half_the_spread() {
         let (set, images) = rendered_set();
-        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, 1, |i, s, _| {
-            let mut o = oracle(set, i, s);
-            o.xyz.iter_mut().for_each(|v| *v *= 0.5);
-            Ok(o)
-        })
+        let results = evaluate_with(
+            set,
+            images,
+            (ROI, ROI / 2),
+            0.3,
+            None,
+            1,
+            || (),
+            |_, i, s, _| {
+                let mut o = oracle(set, i, s);
+                o.xyz.iter_mut().for_each(|v| *v *= 0.5);
+                Ok(o)
+            },
+        )
         .unwrap();
         let r = report(set, &results, "shrunk");
         let objects = r["maps_per_object"].as_array().unwrap();
@@ -542,11 +596,13 @@ mod tests {
         let (set, images) = rendered_set();
         // Every averaging crop's pose is exact too, so their mean is.
         let crops = implicit::MAX_CROPS;
-        let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, crops, |i, s, _| Ok(oracle(set, i, s)));
+        let results =
+            evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, crops, || (), |_, i, s, _| Ok(oracle(set, i, s)));
         let results = results.unwrap();
         assert!(results.len() >= 4, "{} instances", results.len());
         for bad in [0, crops + 1] {
-            let r = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, bad, |i, s, _| Ok(oracle(set, i, s)));
+            let r =
+                evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, bad, || (), |_, i, s, _| Ok(oracle(set, i, s)));
             assert!(r.is_err(), "{bad} crops");
         }
         let r = report(set, &results, "oracle");
@@ -567,13 +623,22 @@ mod tests {
         // pose where it does not.
         assert_eq!(r["fused"]["recall"].as_f64(), Some(1.0), "{r:#}");
         // And a wrong rotation is caught.
-        let flipped = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, 1, |i, s, _| {
-            let mut o = oracle(set, i, s);
-            for v in o.rt.iter_mut().take(6) {
-                *v = -*v;
-            }
-            Ok(o)
-        })
+        let flipped = evaluate_with(
+            set,
+            images,
+            (ROI, ROI / 2),
+            0.3,
+            None,
+            1,
+            || (),
+            |_, i, s, _| {
+                let mut o = oracle(set, i, s);
+                for v in o.rt.iter_mut().take(6) {
+                    *v = -*v;
+                }
+                Ok(o)
+            },
+        )
         .unwrap();
         let r = report(set, &flipped, "flipped");
         assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
@@ -602,11 +667,20 @@ mod tests {
         assert_eq!(halves(&r, "translation_only_recall"), 1.0, "{r:#}");
         assert!(halves(&r, "rotation_only_recall") < 0.5, "{r:#}");
         // And a depth 30 % too far the other way round.
-        let far = evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, 1, |i, s, _| {
-            let mut o = oracle(set, i, s);
-            o.rt[11] *= 1.3;
-            Ok(o)
-        })
+        let far = evaluate_with(
+            set,
+            images,
+            (ROI, ROI / 2),
+            0.3,
+            None,
+            1,
+            || (),
+            |_, i, s, _| {
+                let mut o = oracle(set, i, s);
+                o.rt[11] *= 1.3;
+                Ok(o)
+            },
+        )
         .unwrap();
         let r = report(set, &far, "far");
         assert_eq!(halves(&r, "rotation_only_recall"), 1.0, "{r:#}");
@@ -670,7 +744,8 @@ mod tests {
         let truth: Vec<Option<[f32; 4]>> = set.instances.iter().map(|i| i.visible_box).collect();
         assert_eq!(boxes, truth);
         let oracle_run = |boxes: Option<&[Option<[f32; 4]>]>| {
-            let results = evaluate_with(set, images, (ROI, ROI / 2), 0.3, boxes, 1, |i, s, _| Ok(oracle(set, i, s)));
+            let results =
+                evaluate_with(set, images, (ROI, ROI / 2), 0.3, boxes, 1, || (), |_, i, s, _| Ok(oracle(set, i, s)));
             report(set, &results.unwrap(), "oracle")
         };
         assert_eq!(oracle_run(Some(&boxes))["network"], oracle_run(None)["network"]);
