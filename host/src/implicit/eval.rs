@@ -530,20 +530,41 @@ mod tests {
         }
     }
 
+    /// [`evaluate_with`] on the rendered set's oracle outputs, each changed
+    /// by `tweak` first, over `crops` crops of `boxes` (or the true ones).
+    fn on_oracle(
+        boxes: Option<&[Option<[f32; 4]>]>,
+        crops: usize,
+        tweak: impl Fn(&mut PoseOutputs) + Sync + Send,
+    ) -> Result<Vec<InstanceResult>> {
+        let (set, images) = rendered_set();
+        evaluate_with(
+            set,
+            images,
+            (ROI, ROI / 2),
+            0.3,
+            boxes,
+            crops,
+            || (),
+            |_, i, s, _| {
+                let mut o = oracle(set, i, s);
+                tweak(&mut o);
+                Ok(o)
+            },
+        )
+    }
+
     /// The instances run in parallel; one thread gives the same results,
     /// in the same order (noisy maps, so RANSAC's sampling counts, and
     /// nine crops).
     #[test]
     fn results_do_not_depend_on_the_thread_count() {
-        let (set, images) = rendered_set();
-        let noisy = |_: &mut (), i: usize, s: &RoiSample, _| {
-            let mut o = oracle(set, i, s);
+        let noisy = |o: &mut PoseOutputs| {
             for (k, v) in o.xyz.iter_mut().enumerate() {
                 *v += 0.05 * ((k * 7919 % 13) as f32 - 6.0);
             }
-            Ok(o)
         };
-        let run = || evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, implicit::MAX_CROPS, || (), noisy).unwrap();
+        let run = || on_oracle(None, implicit::MAX_CROPS, noisy).unwrap();
         let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(run);
         let many = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap().install(run);
         assert!(one.len() >= 2 && one.iter().any(|r| r.epnp.is_some()), "{one:?}");
@@ -554,22 +575,8 @@ mod tests {
     /// object, and the XYZ error is no longer zero.
     #[test]
     fn a_shrunk_map_has_half_the_spread() {
-        let (set, images) = rendered_set();
-        let results = evaluate_with(
-            set,
-            images,
-            (ROI, ROI / 2),
-            0.3,
-            None,
-            1,
-            || (),
-            |_, i, s, _| {
-                let mut o = oracle(set, i, s);
-                o.xyz.iter_mut().for_each(|v| *v *= 0.5);
-                Ok(o)
-            },
-        )
-        .unwrap();
+        let (set, _) = rendered_set();
+        let results = on_oracle(None, 1, |o| o.xyz.iter_mut().for_each(|v| *v *= 0.5)).unwrap();
         let r = report(set, &results, "shrunk");
         let objects = r["maps_per_object"].as_array().unwrap();
         assert!(objects.len() >= 2, "{r:#}");
@@ -593,17 +600,13 @@ mod tests {
     /// renderer: perfect outputs score ADD(-S) 100 % both ways.
     #[test]
     fn perfect_outputs_score_every_instance_correct() {
-        let (set, images) = rendered_set();
+        let (set, _) = rendered_set();
         // Every averaging crop's pose is exact too, so their mean is.
         let crops = implicit::MAX_CROPS;
-        let results =
-            evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, crops, || (), |_, i, s, _| Ok(oracle(set, i, s)));
-        let results = results.unwrap();
+        let results = on_oracle(None, crops, |_| {}).unwrap();
         assert!(results.len() >= 4, "{} instances", results.len());
         for bad in [0, crops + 1] {
-            let r =
-                evaluate_with(set, images, (ROI, ROI / 2), 0.3, None, bad, || (), |_, i, s, _| Ok(oracle(set, i, s)));
-            assert!(r.is_err(), "{bad} crops");
+            assert!(on_oracle(None, bad, |_| {}).is_err(), "{bad} crops");
         }
         let r = report(set, &results, "oracle");
         assert_eq!(r["network"]["recall"].as_f64(), Some(1.0), "{r:#}");
@@ -623,23 +626,7 @@ mod tests {
         // pose where it does not.
         assert_eq!(r["fused"]["recall"].as_f64(), Some(1.0), "{r:#}");
         // And a wrong rotation is caught.
-        let flipped = evaluate_with(
-            set,
-            images,
-            (ROI, ROI / 2),
-            0.3,
-            None,
-            1,
-            || (),
-            |_, i, s, _| {
-                let mut o = oracle(set, i, s);
-                for v in o.rt.iter_mut().take(6) {
-                    *v = -*v;
-                }
-                Ok(o)
-            },
-        )
-        .unwrap();
+        let flipped = on_oracle(None, 1, |o| o.rt.iter_mut().take(6).for_each(|v| *v = -*v)).unwrap();
         let r = report(set, &flipped, "flipped");
         assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
         // Fusing replaces the flipped rotation by EPnP's (the maps are
@@ -667,21 +654,7 @@ mod tests {
         assert_eq!(halves(&r, "translation_only_recall"), 1.0, "{r:#}");
         assert!(halves(&r, "rotation_only_recall") < 0.5, "{r:#}");
         // And a depth 30 % too far the other way round.
-        let far = evaluate_with(
-            set,
-            images,
-            (ROI, ROI / 2),
-            0.3,
-            None,
-            1,
-            || (),
-            |_, i, s, _| {
-                let mut o = oracle(set, i, s);
-                o.rt[11] *= 1.3;
-                Ok(o)
-            },
-        )
-        .unwrap();
+        let far = on_oracle(None, 1, |o| o.rt[11] *= 1.3).unwrap();
         let r = report(set, &far, "far");
         assert_eq!(halves(&r, "rotation_only_recall"), 1.0, "{r:#}");
         assert!(halves(&r, "translation_only_recall") < 0.5, "{r:#}");
@@ -727,7 +700,7 @@ mod tests {
     fn perfect_detections_score_ap_one_and_match_every_instance() {
         use super::super::detect::{matched_boxes, report as detection_report};
         use orbpose_core::model::implicit::Detection;
-        let (set, images) = rendered_set();
+        let (set, _) = rendered_set();
         let detections: Vec<Vec<Detection>> = (0..set.pairs.len())
             .map(|p| {
                 let mine = set.instances.iter().filter(|i| i.pair == p);
@@ -743,11 +716,8 @@ mod tests {
         let boxes = matched_boxes(set, &detections);
         let truth: Vec<Option<[f32; 4]>> = set.instances.iter().map(|i| i.visible_box).collect();
         assert_eq!(boxes, truth);
-        let oracle_run = |boxes: Option<&[Option<[f32; 4]>]>| {
-            let results =
-                evaluate_with(set, images, (ROI, ROI / 2), 0.3, boxes, 1, || (), |_, i, s, _| Ok(oracle(set, i, s)));
-            report(set, &results.unwrap(), "oracle")
-        };
+        let oracle_run =
+            |boxes: Option<&[Option<[f32; 4]>]>| report(set, &on_oracle(boxes, 1, |_| {}).unwrap(), "oracle");
         assert_eq!(oracle_run(Some(&boxes))["network"], oracle_run(None)["network"]);
         // Boxes moved by their own width overlap nothing: every instance is missed.
         let moved: Vec<Vec<Detection>> = detections
