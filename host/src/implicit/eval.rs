@@ -180,12 +180,14 @@ pub fn evaluate(
     let objects = input.c - 3;
     match predictor {
         Predictor::Float(net) => {
-            let predict = |_: &mut (), _, sample: &RoiSample, object| {
-                float_outputs(net, &roi_input(&sample.image, object, objects), 1)?
-                    .pop()
-                    .ok_or_else(|| "no output".into())
+            let predictor = || {
+                |_, sample: &RoiSample, object| {
+                    float_outputs(net, &roi_input(&sample.image, object, objects), 1)?
+                        .pop()
+                        .ok_or_else(|| "no output".into())
+                }
             };
-            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, || (), predict)
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, predictor)
         }
         Predictor::Int8 { arch, blob } => {
             // Validated once (it runs the model on a zero input), then run per
@@ -193,33 +195,34 @@ pub fn evaluate(
             let arena_len = orbpose_core::model::Plan::new(arch).arena_len();
             let model = ValidatedModel::new(arch, blob.bytes(), &mut vec![0i8; arena_len])
                 .map_err(|e| format!("blob refused: {e}"))?;
-            let predict = |arena: &mut Vec<i8>, _, sample: &RoiSample, object| {
-                int8_outputs(&model, arena, &roi_input(&sample.image, object, objects))
+            let predictor = || {
+                let (model, mut arena) = (&model, vec![0i8; arena_len]);
+                move |_, sample: &RoiSample, object| {
+                    int8_outputs(model, &mut arena, &roi_input(&sample.image, object, objects))
+                }
             };
-            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, || vec![0i8; arena_len], predict)
+            evaluate_with(set, images, (input.h, cells), min_visible, boxes, crops, predictor)
         }
     }
 }
 
-/// [`evaluate`] with any `predict(state, instance, crop, object class)`
-/// that gives the outputs of a network of `size`-pixel crops and
-/// `cells`-cell maps. The instances run in parallel (rayon), each worker
-/// with a `state` of its own from `init` (an int8 arena); the results are
+/// [`evaluate`] with any `predict(instance, crop, object class)` that gives
+/// the outputs of a network of `size`-pixel crops and `cells`-cell maps.
+/// The instances run in parallel (rayon), each worker with a `predict` of
+/// its own from `predictor` (the int8 one owns an arena); the results are
 /// in instance order and do not depend on the thread count (each
 /// instance's RANSAC is seeded alone).
 ///
 /// # Errors
 /// Also for `crops` outside `1..=`[`implicit::MAX_CROPS`].
-#[allow(clippy::too_many_arguments, reason = "evaluate's settings plus the predictor's two halves")]
-pub fn evaluate_with<S>(
+pub fn evaluate_with<P: FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>>(
     set: &GtSet,
     images: &[Vec<u8>],
     (size, cells): (usize, usize),
     min_visible: f32,
     boxes: Option<&[Option<[f32; 4]>]>,
     crops: usize,
-    init: impl Fn() -> S + Sync + Send,
-    predict: impl Fn(&mut S, usize, &RoiSample, usize) -> Result<PoseOutputs> + Sync + Send,
+    predictor: impl Fn() -> P + Sync + Send,
 ) -> Result<Vec<InstanceResult>> {
     if boxes.is_some_and(|b| b.len() != set.instances.len()) {
         return Err("one box (or miss) per instance is needed".into());
@@ -229,11 +232,7 @@ pub fn evaluate_with<S>(
     }
     trainable(set, min_visible)
         .into_par_iter()
-        .map_init(init, |state, i| {
-            evaluate_one(set, images, (size, cells), boxes, crops, i, |i, sample, object| {
-                predict(state, i, sample, object)
-            })
-        })
+        .map_init(predictor, |predict, i| evaluate_one(set, images, (size, cells), boxes, crops, i, predict))
         .collect()
 }
 
@@ -245,7 +244,7 @@ fn evaluate_one(
     boxes: Option<&[Option<[f32; 4]>]>,
     crops: usize,
     i: usize,
-    mut predict: impl FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>,
+    predict: &mut impl FnMut(usize, &RoiSample, usize) -> Result<PoseOutputs>,
 ) -> Result<InstanceResult> {
     let camera = core_camera(set);
     let inst = &set.instances[i];
@@ -538,20 +537,14 @@ mod tests {
         tweak: impl Fn(&mut PoseOutputs) + Sync + Send,
     ) -> Result<Vec<InstanceResult>> {
         let (set, images) = rendered_set();
-        evaluate_with(
-            set,
-            images,
-            (ROI, ROI / 2),
-            0.3,
-            boxes,
-            crops,
-            || (),
-            |_, i, s, _| {
+        let tweak = &tweak;
+        evaluate_with(set, images, (ROI, ROI / 2), 0.3, boxes, crops, || {
+            move |i, s: &RoiSample, _| {
                 let mut o = oracle(set, i, s);
                 tweak(&mut o);
                 Ok(o)
-            },
-        )
+            }
+        })
     }
 
     /// The instances run in parallel; one thread gives the same results,
