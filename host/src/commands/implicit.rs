@@ -10,7 +10,7 @@ use serde_json::{Value, json};
 use crate::eval::pipeline::{PoseInputArgs, blob_arch, load_float};
 use crate::implicit::data::GtSet;
 use crate::implicit::detect;
-use crate::implicit::eval::{Predictor, evaluate, report};
+use crate::implicit::eval::{Predictor, evaluate, instances_csv, report};
 use crate::inspect;
 use crate::parity::AlignedBlob;
 
@@ -55,6 +55,11 @@ pub struct ImplicitEvalArgs {
     /// Print the JSON report (else a summary).
     #[arg(long)]
     pub json: bool,
+    /// Also write one CSV row per instance here: its visibility, box and
+    /// true translation, its maps' figures and each estimate's ADD(-S)
+    /// error, rotation error and signed translation error.
+    #[arg(long, value_name = "FILE")]
+    pub instances: Option<PathBuf>,
 }
 
 /// The pairs' RGB inputs: fused by `--fusion`, or one sensor's image.
@@ -104,6 +109,10 @@ pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
         let net = load_float(&a.model, path)?;
         (evaluate(&set, &images, &Predictor::Float(&net), a.min_visible, boxes, a.crops)?, "float")
     };
+    if let Some(path) = &a.instances {
+        std::fs::write(path, instances_csv(&set, &results))
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
     let mut r = report(&set, &results, precision);
     r["crops"] = json!(a.crops);
     if let Some((_, d)) = detection {

@@ -93,6 +93,13 @@ pub struct AddScore {
     pub recall: f64,
 }
 
+/// ADD of `estimate` against `truth`, or ADD-S when `symmetric`. `None`
+/// for an empty model.
+#[must_use]
+pub fn error(points: &[[f32; 3]], symmetric: bool, estimate: &RigidPose, truth: &RigidPose) -> Option<f64> {
+    if symmetric { add_s(points, estimate, truth) } else { add(points, estimate, truth) }
+}
+
 /// Scores `(estimate, truth)` pairs of one object with ADD, or ADD-S when
 /// `symmetric`. `None` for an empty model or no poses.
 #[must_use]
@@ -101,10 +108,7 @@ pub fn score(points: &[[f32; 3]], symmetric: bool, poses: &[(RigidPose, RigidPos
         return None;
     }
     let d = diameter(points);
-    let errors: Vec<f64> = poses
-        .iter()
-        .map(|(e, t)| if symmetric { add_s(points, e, t) } else { add(points, e, t) })
-        .collect::<Option<_>>()?;
+    let errors: Vec<f64> = poses.iter().map(|(e, t)| error(points, symmetric, e, t)).collect::<Option<_>>()?;
     let correct = errors.iter().filter(|&&e| e < ADD_THRESHOLD * d).count();
     Some(AddScore {
         poses: poses.len(),

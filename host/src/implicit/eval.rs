@@ -421,26 +421,102 @@ pub fn report(set: &GtSet, results: &[InstanceResult], precision: &str) -> Value
     let mean = |f: fn(&InstanceResult) -> f64| mean_of(&detected, f);
     let occluded: Vec<InstanceResult> =
         results.iter().filter(|r| set.instances[r.instance].visible_fraction < 0.8).cloned().collect();
-    json!({
+    let mut r = json!({
         "instances": results.len(),
         "precision": precision,
         "rois": "ground-truth visible boxes, zoom 1.5",
         "threshold": "0.1 diameter",
-        "network": scores(set, results, |r| r.network),
-        "epnp": scores(set, results, |r| r.epnp),
-        "fused": scores(set, results, |r| r.fused),
-        "occluded": {
-            "instances": occluded.len(),
-            "network": scores(set, &occluded, |r| r.network),
-            "epnp": scores(set, &occluded, |r| r.epnp),
-            "fused": scores(set, &occluded, |r| r.fused),
-        },
+        "occluded": { "instances": occluded.len() },
         "detected": detected.len(),
         "mean_correspondences": mean(|r| r.correspondences as f64),
         "mean_mask_iou": mean(|r| r.mask_iou),
         "mean_xyz_error_mm": mean(|r| 1000.0 * r.xyz_error_m),
         "maps_per_object": maps_per_object(set, &detected),
-    })
+    });
+    for (key, pick) in ESTIMATES {
+        r[key] = scores(set, results, pick);
+        r["occluded"][key] = scores(set, &occluded, pick);
+    }
+    r
+}
+
+/// Which estimate of an [`InstanceResult`] to score.
+type Pick = fn(&InstanceResult) -> Option<RigidPose>;
+
+/// The estimates [`report`] and [`instances_csv`] score, by their keys.
+const ESTIMATES: [(&str, Pick); 3] = [("network", |r| r.network), ("epnp", |r| r.epnp), ("fused", |r| r.fused)];
+
+/// One CSV row per instance of `results` (a header first): what it was
+/// (pair, object, visible fraction, visible box size in pixels, true
+/// translation), its maps (correspondences, mask IoU, XYZ error and
+/// spread), and for each estimate (network, EPnP, fused) its ADD(-S)
+/// error, whether that is under 0.1 diameter (as [`scores`] counts it), its rotation error
+/// (empty for a symmetric object: ADD-S ignores it) and its translation
+/// error per axis, signed (estimate minus truth); the estimate's columns
+/// are empty where it failed or the instance was not cropped. Millimetres
+/// and degrees. For finding which instances fail, and why.
+#[must_use]
+pub fn instances_csv(set: &GtSet, results: &[InstanceResult]) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::from(
+        "instance,pair,object,visible_fraction,box_w_px,box_h_px,x_mm,y_mm,z_mm,detected,correspondences,\
+         mask_iou,xyz_error_mm,xyz_spread_ratio",
+    );
+    for (name, _) in &ESTIMATES {
+        for column in ["error_mm", "correct", "rotation_deg", "dx_mm", "dy_mm", "dz_mm"] {
+            let _ = write!(out, ",{name}_{column}");
+        }
+    }
+    out.push('\n');
+    let diameters: Vec<f64> = set.objects.iter().map(|o| add::diameter(&o.points)).collect();
+    for r in results {
+        let inst = &set.instances[r.instance];
+        let model = &set.objects[inst.object];
+        let [w, h] = inst.visible_box.map_or([0.0; 2], |[x0, y0, x1, y1]| [x1 - x0, y1 - y0]);
+        let t = inst.translation.map(|v| 1000.0 * v);
+        let _ = write!(
+            out,
+            "{},{},{},{:.4},{w},{h},{:.1},{:.1},{:.1},{},{},{:.4},{:.1},{:.4}",
+            r.instance,
+            inst.pair,
+            model.name,
+            inst.visible_fraction,
+            t[0],
+            t[1],
+            t[2],
+            u8::from(r.detected),
+            r.correspondences,
+            r.mask_iou,
+            1000.0 * r.xyz_error_m,
+            r.xyz_spread_ratio
+        );
+        for (_, pick) in &ESTIMATES {
+            let error = pick(r).and_then(|e| Some((e, add::error(&model.points, model.symmetric, &e, &r.truth)?)));
+            let Some((e, error)) = error else {
+                out.push_str(",,,,,,");
+                continue;
+            };
+            let correct = error < add::ADD_THRESHOLD * diameters[inst.object];
+            let rotation = if model.symmetric {
+                String::new()
+            } else {
+                let deg = f64::from(orbpose_core::rotation::angle_between(&e.rotation, &r.truth.rotation)).to_degrees();
+                format!("{deg:.2}")
+            };
+            let d = [0, 1, 2].map(|k| 1000.0 * (e.translation[k] - r.truth.translation[k]));
+            let _ = write!(
+                out,
+                ",{:.1},{},{rotation},{:.1},{:.1},{:.1}",
+                1000.0 * error,
+                u8::from(correct),
+                d[0],
+                d[1],
+                d[2]
+            );
+        }
+        out.push('\n');
+    }
+    out
 }
 
 /// The results of object `k`'s instances.
@@ -598,6 +674,7 @@ mod tests {
         let crops = implicit::MAX_CROPS;
         let results = on_oracle(None, crops, |_| {}).unwrap();
         assert!(results.len() >= 4, "{} instances", results.len());
+        instances_agree_with_the_report(set, &results);
         for bad in [0, crops + 1] {
             assert!(on_oracle(None, bad, |_| {}).is_err(), "{bad} crops");
         }
@@ -620,6 +697,7 @@ mod tests {
         assert_eq!(r["fused"]["recall"].as_f64(), Some(1.0), "{r:#}");
         // And a wrong rotation is caught.
         let flipped = on_oracle(None, 1, |o| o.rt.iter_mut().take(6).for_each(|v| *v = -*v)).unwrap();
+        instances_agree_with_the_report(set, &flipped);
         let r = report(set, &flipped, "flipped");
         assert!(r["network"]["recall"].as_f64().unwrap() < 0.5, "{r:#}");
         // Fusing replaces the flipped rotation by EPnP's (the maps are
@@ -648,6 +726,14 @@ mod tests {
         assert!(halves(&r, "rotation_only_recall") < 0.5, "{r:#}");
         // And a depth 30 % too far the other way round.
         let far = on_oracle(None, 1, |o| o.rt[11] *= 1.3).unwrap();
+        instances_agree_with_the_report(set, &far);
+        let csv = instances_csv(set, &far);
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let at = |name: &str| header.iter().position(|h| *h == name).unwrap();
+        for row in csv.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()) {
+            let value = |name: &str| row[at(name)].parse::<f64>().unwrap();
+            assert!((value("network_dz_mm") - 0.3 * value("z_mm")).abs() < 1.0, "{row:?}");
+        }
         let r = report(set, &far, "far");
         assert_eq!(halves(&r, "rotation_only_recall"), 1.0, "{r:#}");
         assert!(halves(&r, "translation_only_recall") < 0.5, "{r:#}");
@@ -683,6 +769,43 @@ mod tests {
             let flipped = report(set, &flipped, "flipped");
             assert_eq!(rotation(&flipped, "over_135")[k], Some(1.0), "{flipped:#}");
             assert!(rotation(&flipped, "median")[k].unwrap() > 179.0, "{flipped:#}");
+        }
+    }
+
+    /// [`instances_csv`] on `results`: a row per result under its header,
+    /// whose correct flags and errors add up to the report's recalls and
+    /// mean errors, and whose rotation columns are empty exactly for the
+    /// symmetric object.
+    fn instances_agree_with_the_report(set: &GtSet, results: &[InstanceResult]) {
+        let csv = instances_csv(set, results);
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), results.len());
+        let column = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name}"));
+        let r = report(set, results, "csv");
+        for key in ["network", "epnp", "fused"] {
+            let (correct, error, rotation) = (
+                column(&format!("{key}_correct")),
+                column(&format!("{key}_error_mm")),
+                column(&format!("{key}_rotation_deg")),
+            );
+            for o in r[key]["per_object"].as_array().unwrap() {
+                let mine: Vec<&Vec<&str>> = rows.iter().filter(|row| row[2] == o["object"].as_str().unwrap()).collect();
+                assert_eq!(mine.len() as u64, o["instances"].as_u64().unwrap());
+                let right = mine.iter().filter(|row| row[correct] == "1").count();
+                let recall = right as f64 / mine.len() as f64;
+                assert!((recall - o["recall"].as_f64().unwrap()).abs() < 1e-9, "{key} {o}");
+                let mean = mine.iter().map(|row| row[error].parse::<f64>().unwrap()).sum::<f64>() / mine.len() as f64;
+                assert!((mean - o["mean_error_mm"].as_f64().unwrap()).abs() < 0.1, "{key} {mean} {o}");
+                let symmetric = o["symmetric"] == true;
+                assert!(mine.iter().all(|row| row[rotation].is_empty() == symmetric), "{key} {o}");
+            }
+        }
+        for (row, result) in rows.iter().zip(results) {
+            assert_eq!(row[0], result.instance.to_string());
+            let z: f64 = row[column("z_mm")].parse().unwrap();
+            assert!((z - 1000.0 * f64::from(set.instances[result.instance].translation[2])).abs() < 0.1);
         }
     }
 
