@@ -450,9 +450,10 @@ const ESTIMATES: [(&str, Pick); 3] = [("network", |r| r.network), ("epnp", |r| r
 /// (pair, object, visible fraction, visible box size in pixels, true
 /// translation), its maps (correspondences, mask IoU, XYZ error and
 /// spread), and for each estimate (network, EPnP, fused) its ADD(-S)
-/// error, whether that is under 0.1 diameter (as [`scores`] counts it), its rotation error
-/// (empty for a symmetric object: ADD-S ignores it) and its translation
-/// error per axis, signed (estimate minus truth); the estimate's columns
+/// error, whether that is under 0.1 diameter (as [`report`] counts it),
+/// its rotation error (empty for a symmetric object: ADD-S ignores it)
+/// and its translation error per axis, signed (estimate minus truth);
+/// the estimate's columns
 /// are empty where it failed or the instance was not cropped. Millimetres
 /// and degrees. For finding which instances fail, and why.
 #[must_use]
