@@ -22,7 +22,13 @@ for target in "${embedded_targets[@]}"; do
     # profile, so that both share their dependencies' builds.
     CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-core \
         --target "$target" -- -D warnings
-    CARGO_TARGET_DIR="$firmware_target_dir" linted cargo build --locked --release -p orbpose-firmware \
+    # Linted in check mode, then built by plain rustc: clippy's driver
+    # compiles with MIR optimisations off, and the QEMU tests run (and
+    # count the instructions of) the binary as it is flashed, built where
+    # they reuse this build's dependencies.
+    CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-firmware \
+        --features "$board" --bins --target "$target" -- -D warnings
+    CARGO_TARGET_DIR="$firmware_target_dir" cargo build --locked --release -p orbpose-firmware \
         --features "$board" --bins --target "$target"
 done
 

@@ -4,8 +4,11 @@
 # wrapper it lints every workspace crate it compiles and still emits the real
 # artifacts. `cargo clippy` does the same in check mode, so a clippy step
 # followed by a build compiles every crate twice; `linted cargo build|test`
-# lints (-D warnings) and builds in one pass. The QEMU tests' nested firmware
-# builds inherit the wrapper, so they reuse the linted firmware build.
+# lints (-D warnings) and builds in one pass. Its artifacts are compiled with
+# MIR optimisations off (clippy's driver sets that), which is fine for tests
+# but not for a binary whose instructions are counted: the QEMU tests' nested
+# firmware builds drop the wrapper (tests/src/qemu.rs), and
+# scripts/build-targets.sh lints the firmware in check mode and builds it plain.
 clippy_driver="$(rustc --print sysroot)/bin/clippy-driver"
 linted() { RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS=-Dwarnings "$@"; }
 

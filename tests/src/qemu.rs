@@ -224,13 +224,20 @@ fn check_tool(program: &str) -> Result<(), String> {
 
 /// Builds `board`'s firmware (release) with the extra environment `env`
 /// and returns the ELF's path. [`FIXTURE_ENV`] is never inherited: the
-/// build embeds a VIPE fixture only if `env` sets it.
+/// build embeds a VIPE fixture only if `env` sets it. Nor is a workspace
+/// wrapper (`scripts/linted.sh` runs the tests under `clippy-driver`):
+/// clippy's driver compiles with MIR optimisations off, which made the
+/// firmware the tests ran another binary than the one flashed, with 1 to
+/// 14 % more instructions per stage; built by plain `rustc`, the tests
+/// run and count the flight binary, as `qemu-report` does.
 pub fn build(board: &Board, env: &[(&str, &OsStr)]) -> Result<PathBuf, String> {
     let target_dir = target_dir();
     let output = Command::new(cargo())
         .current_dir(workspace_root())
         .env("CARGO_TARGET_DIR", &target_dir)
         .env_remove(FIXTURE_ENV)
+        .env_remove("RUSTC_WORKSPACE_WRAPPER")
+        .env_remove("CLIPPY_ARGS")
         .envs(env.iter().copied())
         .args(["build", "--release", "-p", "orbpose-firmware", "--bin", board.bin, "--features", board.bin])
         .args(["--target", board.target])
