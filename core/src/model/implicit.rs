@@ -363,10 +363,10 @@ pub fn decode_pose(rt: &[f32; 12], roi: &Roi, camera: &Camera, diameter: f32) ->
 pub const MAX_CROPS: usize = 9;
 /// The crops the shipped pipeline averages (`orbpose eval-implicit
 /// --crops`): on the selection set, float, fused single / multi-object
-/// ADD(-S) 88.0 / 44.3 % with one crop, 90.3 / 47.4 % with five (the
-/// network's and EPnP's poses averaged, the symmetric object's pose the
-/// network's), 91.7 / 47.7 % with seven, 92.7 / 48.3 % with nine
-/// (README).
+/// ADD(-S) 88.0 / 45.5 % with one crop, 90.3 / 47.4 % with five (the
+/// network's and EPnP's poses averaged), 91.7 / 47.7 % with seven,
+/// 92.7 / 48.3 % with nine, the symmetric object's pose the network's in
+/// each (README).
 pub const CROPS: usize = MAX_CROPS;
 const _: () = assert!(CROPS >= 1 && CROPS <= MAX_CROPS);
 /// The shift of [`averaging_crop`]'s shifted crops, in ROI sides: within
