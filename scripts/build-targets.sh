@@ -5,9 +5,7 @@
 # one long single-threaded stretch (fat LTO, one codegen unit, nine fuzz
 # binaries linked one after another), so test-all.sh runs this in the
 # background at the lowest priority, in the core time rustdoc and the host
-# build and tests leave idle; its later steps (QEMU, fuzz) start as soon as
-# the host tests pass, their cargo calls waiting on this build's locks, and it
-# waits for this script only at the end. Runs alone too.
+# build and tests leave idle. Runs alone too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/linted.sh
@@ -34,11 +32,6 @@ for target in "${embedded_targets[@]}"; do
         --features "$board" --bins --target "$target"
 done
 
-# The fuzz targets before the boards: test-all.sh's fuzz step needs them, and
-# nothing it runs needs the boards.
-step "fuzz targets: build (nightly, sanitizers)"
-cargo +nightly fuzz build --fuzz-dir fuzz
-
 # The real boards: built and linted, never run (boards/*/README.md). Each is
 # its own workspace whose .cargo/config.toml sets the target and the flash
 # runner, so cargo runs in its folder; they share one target directory.
@@ -57,5 +50,8 @@ for b in stm32h743 esp32p4; do
     )
     python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
 done
+
+step "fuzz targets: build (nightly, sanitizers)"
+cargo +nightly fuzz build --fuzz-dir fuzz
 
 step "targets built"

@@ -23,13 +23,10 @@ cargo fmt --manifest-path fuzz/Cargo.toml --check
 # core idle for long stretches (candle-core and the host crate compiling
 # alone, single-threaded tests), which the background fills. At equal
 # priority the two fought for the cores and the cold run took 900 s, little
-# better than one after the other. The QEMU and fuzz steps do not wait for
-# it: their cargo calls wait on the lock of the target directory it builds
-# in (target/qemu, fuzz/target), and it builds the firmware first, then the
-# fuzz targets, then the real boards, which nothing here runs. Its log (times
-# from its own start) is shown, and its result checked, at the end; if a
-# step here fails first, the exit trap stops it.
-step "background: embedded core and firmware, fuzz build, real boards (log at the end)"
+# better than one after the other. Its log (times from its own start) is
+# shown, and its result checked, after the host tests; if a step here fails
+# first, the exit trap stops it.
+step "background: embedded core and firmware, real boards, fuzz build (log below, after the host tests)"
 targets_log=$(mktemp)
 # Job control gives the job a process group of its own, for the trap's kill,
 # inside this session: a session of its own (setsid) would also be a
@@ -46,6 +43,16 @@ RUSTDOCFLAGS="-D warnings" cargo doc --locked --workspace --no-deps
 
 step "host: build with clippy (all crates, tests and bins), then tests (unit, property, conformance, blob, int8-vs-float parity; figures shown)"
 linted cargo test --locked --workspace --exclude orbpose-tests -- --show-output
+
+step "background builds: waiting, then their log"
+targets_rc=0
+wait "$targets_pid" || targets_rc=$?
+sed 's/^/    | /' "$targets_log"
+rm -f "$targets_log"
+if [ "$targets_rc" != 0 ]; then
+    echo "background builds FAILED (exit $targets_rc): the log above says which"
+    exit 1
+fi
 
 step "tests: host-vs-QEMU parity (prints each board's instruction count)"
 # --workspace keeps the feature set of the step above (core's dev-dependencies
@@ -82,16 +89,12 @@ fuzz_one() {
     cargo +nightly fuzz run --fuzz-dir fuzz "$1" -- -max_total_time="$fuzz_seconds" >"$fuzz_logs/$1.log" 2>&1 || rc=$?
     echo "$rc" >"$fuzz_logs/$1.rc"
 }
-# Only the fuzz jobs count and are waited for: the background build is a job
-# of this shell too.
 fuzz_targets=$(cargo +nightly fuzz list --fuzz-dir fuzz)
-fuzz_pids=()
 for target in $fuzz_targets; do
-    while [ "$(jobs -rp | grep -cvx "$targets_pid")" -ge "$(nproc)" ]; do wait -n "${fuzz_pids[@]}" || true; done
+    while [ "$(jobs -rp | wc -l)" -ge "$(nproc)" ]; do wait -n || true; done
     fuzz_one "$target" &
-    fuzz_pids+=("$!")
 done
-wait "${fuzz_pids[@]}" || true
+wait
 fuzz_failed=0
 for target in $fuzz_targets; do
     if [ "$(cat "$fuzz_logs/$target.rc")" != 0 ]; then
@@ -104,15 +107,5 @@ for target in $fuzz_targets; do
 done
 rm -rf "$fuzz_logs"
 [ "$fuzz_failed" = 0 ] || exit 1
-
-step "background builds: waiting, then their log"
-targets_rc=0
-wait "$targets_pid" || targets_rc=$?
-sed 's/^/    | /' "$targets_log"
-rm -f "$targets_log"
-if [ "$targets_rc" != 0 ]; then
-    echo "background builds FAILED (exit $targets_rc): the log above says which"
-    exit 1
-fi
 
 step "all checks passed in $(($(date +%s) - started)) s"
