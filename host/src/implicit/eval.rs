@@ -453,9 +453,9 @@ const ESTIMATES: [(&str, Pick); 3] = [("network", |r| r.network), ("epnp", |r| r
 /// error, whether that is under 0.1 diameter (as [`report`] counts it),
 /// its rotation error (empty for a symmetric object: ADD-S ignores it)
 /// and its translation error per axis, signed (estimate minus truth);
-/// the estimate's columns
-/// are empty where it failed or the instance was not cropped. Millimetres
-/// and degrees. For finding which instances fail, and why.
+/// the estimate's columns are empty where it failed or the instance was
+/// not cropped. Millimetres and degrees. For finding which instances
+/// fail, and why.
 #[must_use]
 pub fn instances_csv(set: &GtSet, results: &[InstanceResult]) -> String {
     use std::fmt::Write as _;
@@ -785,7 +785,7 @@ mod tests {
         assert_eq!(rows.len(), results.len());
         let column = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name}"));
         let r = report(set, results, "csv");
-        for key in ["network", "epnp", "fused"] {
+        for (key, _) in ESTIMATES {
             let (correct, error, rotation) = (
                 column(&format!("{key}_correct")),
                 column(&format!("{key}_error_mm")),
