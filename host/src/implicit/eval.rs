@@ -350,10 +350,7 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
         // The rotation errors' distribution: whether the misses are a
         // spread or gross flips (meaningless about a symmetry axis).
         let rotation_deg = (!model.symmetric && !poses.is_empty()).then(|| {
-            let mut deg: Vec<f64> = poses
-                .iter()
-                .map(|(e, t)| f64::from(orbpose_core::rotation::angle_between(&e.rotation, &t.rotation)).to_degrees())
-                .collect();
+            let mut deg: Vec<f64> = poses.iter().map(|(e, t)| rotation_error_deg(e, t)).collect();
             deg.sort_by(f64::total_cmp);
             let over = |limit: f64| deg.iter().filter(|&&d| d > limit).count() as f64 / deg.len() as f64;
             json!({
@@ -401,6 +398,11 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
         }));
     }
     json!({ "recall": if total > 0 { correct / total as f64 } else { 0.0 }, "instances": total, "per_object": per_object })
+}
+
+/// The angle between an estimate's rotation and the truth's, degrees.
+fn rotation_error_deg(estimate: &RigidPose, truth: &RigidPose) -> f64 {
+    f64::from(orbpose_core::rotation::angle_between(&estimate.rotation, &truth.rotation)).to_degrees()
 }
 
 /// The `q` quantile of sorted values, by linear interpolation between the
@@ -498,12 +500,8 @@ pub fn instances_csv(set: &GtSet, results: &[InstanceResult]) -> String {
                 continue;
             };
             let correct = error < add::ADD_THRESHOLD * diameters[inst.object];
-            let rotation = if model.symmetric {
-                String::new()
-            } else {
-                let deg = f64::from(orbpose_core::rotation::angle_between(&e.rotation, &r.truth.rotation)).to_degrees();
-                format!("{deg:.2}")
-            };
+            let rotation =
+                if model.symmetric { String::new() } else { format!("{:.2}", rotation_error_deg(&e, &r.truth)) };
             let d = [0, 1, 2].map(|k| 1000.0 * (e.translation[k] - r.truth.translation[k]));
             let _ = write!(
                 out,
