@@ -1,13 +1,15 @@
 //! Property tests of the convolution kernels (conv2d, depthwise,
-//! transposed) against a plain i64 reference, a float computation of the
-//! same quantised model, and invalid parameters.
+//! transposed, and the optimised conv2d the executor runs) against a plain
+//! i64 reference, a float computation of the same quantised model, and
+//! invalid parameters; and of the optimised conv2d against the reference
+//! kernel, valid or not, byte for byte.
 #![allow(clippy::needless_range_loop, reason = "reference loops index the way the definitions are written")]
 
 mod common;
 
 use common::{Data, at, finish, finish_float, sentinel};
-use orbpose_core::kernels::Geometry;
 use orbpose_core::kernels::reference::{ConvParams, ConvWeights, conv2d, depthwise_conv2d, transpose_conv2d};
+use orbpose_core::kernels::{Geometry, optimized};
 use orbpose_core::quant::Requantization;
 use orbpose_core::{Activation, KernelError, Shape, Tensor, TensorMut};
 use proptest::prelude::*;
@@ -15,6 +17,8 @@ use proptest::prelude::*;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Mode {
     Conv,
+    /// `conv2d` by [`optimized::conv2d`].
+    ConvOptimized,
     Depthwise,
     Transposed,
 }
@@ -44,7 +48,7 @@ fn axis(mode: Mode) -> impl Strategy<Value = (usize, usize, usize, usize, usize,
         .prop_flat_map(move |((input, window, stride, dilation), pad)| {
             let max_out = match mode {
                 // Last window starts inside the padded input.
-                Mode::Conv | Mode::Depthwise => (input - 1 + pad) / stride + 1,
+                Mode::Conv | Mode::ConvOptimized | Mode::Depthwise => (input - 1 + pad) / stride + 1,
                 // Up to input * stride + span - 1 - pad.
                 Mode::Transposed => input * stride + window - 1 - pad,
             };
@@ -123,7 +127,7 @@ fn reference_acc(c: &Case, d: &Data4) -> Vec<i64> {
     let x = |b, y, xx, ch| i64::from(d.input[at(c.input, b, y, xx, ch)]) + i64::from(c.input_offset);
     let mut acc = vec![0i64; c.output.iter().product()];
     match c.mode {
-        Mode::Conv | Mode::Depthwise => {
+        Mode::Conv | Mode::ConvOptimized | Mode::Depthwise => {
             for b in 0..n {
                 for oy in 0..oh {
                     for ox in 0..ow {
@@ -198,6 +202,7 @@ fn run(c: &Case, d: &Data4, params: &ConvParams, out: &mut [i8]) -> Result<(), K
     let output = TensorMut::new(shape(c.output), out)?;
     match c.mode {
         Mode::Conv => conv2d(input, &weights, params, output),
+        Mode::ConvOptimized => optimized::conv2d(input, &weights, params, output),
         Mode::Depthwise => depthwise_conv2d(input, &weights, params, output),
         Mode::Transposed => transpose_conv2d(input, &weights, params, output),
     }
@@ -257,7 +262,8 @@ fn breaks() -> impl Strategy<Value = Break> {
     ]
 }
 
-fn check_rejects(mut c: Case, brk: Break, offset: i32) -> Result<(), TestCaseError> {
+/// `c` broken by `brk`: its case, data and parameters.
+fn broken(mut c: Case, brk: Break, offset: i32) -> (Case, Data4, ConvParams) {
     let mut p = params(&c);
     let mut d = data(&c);
     match brk {
@@ -280,6 +286,11 @@ fn check_rejects(mut c: Case, brk: Break, offset: i32) -> Result<(), TestCaseErr
         Break::InputOffset => p.input_offset = if offset > 0 { 256 + offset } else { -256 + offset },
         Break::OutputOffset => p.output_offset = if offset > 0 { 128 + offset } else { -129 + offset },
     }
+    (c, d, p)
+}
+
+fn check_rejects(c: Case, brk: Break, offset: i32) -> Result<(), TestCaseError> {
+    let (c, d, p) = broken(c, brk, offset);
     let mut out = sentinel(c.output.iter().product());
     let result = run(&c, &d, &p, &mut out);
     prop_assert!(result.is_err(), "{:?} was accepted", brk);
@@ -296,6 +307,31 @@ proptest! {
     }
 
     #[test]
+    fn optimized_conv2d_matches_reference(c in case(Mode::ConvOptimized)) {
+        check_against_reference(&c)?;
+    }
+
+    /// The same result as the reference kernel, valid case or broken: the
+    /// same bytes, or the same error with nothing written.
+    #[test]
+    fn optimized_conv2d_equals_the_reference_kernel(
+        c in case(Mode::Conv),
+        brk in proptest::option::of(breaks()),
+        offset in -1000i32..1000,
+    ) {
+        let (c, d, p) = match brk {
+            Some(brk) => broken(c, brk, offset),
+            None => { let (d, p) = (data(&c), params(&c)); (c, d, p) }
+        };
+        let len: usize = c.output.iter().product();
+        let (mut reference, mut optimized) = (sentinel(len), sentinel(len));
+        let expected = run(&c, &d, &p, &mut reference);
+        let got = run(&Case { mode: Mode::ConvOptimized, ..c.clone() }, &d, &p, &mut optimized);
+        prop_assert_eq!(got, expected);
+        prop_assert_eq!(optimized, reference);
+    }
+
+    #[test]
     fn depthwise_conv2d_matches_reference(c in case(Mode::Depthwise)) {
         check_against_reference(&c)?;
     }
@@ -307,7 +343,7 @@ proptest! {
 
     #[test]
     fn invalid_conv_parameters_are_errors(
-        c in prop_oneof![case(Mode::Conv), case(Mode::Depthwise), case(Mode::Transposed)],
+        c in prop_oneof![case(Mode::Conv), case(Mode::ConvOptimized), case(Mode::Depthwise), case(Mode::Transposed)],
         brk in breaks(),
         offset in -1000i32..1000,
     ) {
@@ -329,11 +365,13 @@ fn accumulator_depth_is_bounded() {
         requant: Requantization::PerTensor(orbpose_core::Requant::IDENTITY),
     };
     let params = ConvParams::new(Geometry::UNIT, 128, 0);
-    let r = conv2d(
-        Tensor::new(Shape::new(1, 64, 64, 17), &input).unwrap(),
-        &weights,
-        &params,
-        TensorMut::new(Shape::new(1, 1, 1, 1), &mut out).unwrap(),
-    );
-    assert_eq!(r, Err(KernelError::AccumulatorOverflow));
+    for kernel in [conv2d, optimized::conv2d] {
+        let r = kernel(
+            Tensor::new(Shape::new(1, 64, 64, 17), &input).unwrap(),
+            &weights,
+            &params,
+            TensorMut::new(Shape::new(1, 1, 1, 1), &mut out).unwrap(),
+        );
+        assert_eq!(r, Err(KernelError::AccumulatorOverflow));
+    }
 }

@@ -1,6 +1,8 @@
 //! Window geometry shared by convolutions and pools: stride, padding,
 //! dilation, and the checks that keep every tap coordinate in range.
 
+use core::ops::Range;
+
 use crate::KernelError;
 use crate::layout::MAX_WINDOW;
 
@@ -108,6 +110,20 @@ impl Axis {
         (o * self.stride + k * self.dilation).checked_sub(self.pad).filter(|&i| i < input)
     }
 
+    /// The taps of output `o` in a forward window whose input coordinate
+    /// lies inside `0..input`: exactly the `k` for which
+    /// [`forward_tap`](Self::forward_tap) is `Some`. They are one range,
+    /// since the coordinate `o*stride + k*dilation - pad` grows with `k`.
+    /// (A dilation of 0, which [`check_forward`](Self::check_forward)
+    /// refuses, is taken as 1.)
+    #[must_use]
+    pub fn forward_taps(&self, o: usize, input: usize) -> Range<usize> {
+        let (base, dilation) = (o * self.stride, self.dilation.max(1));
+        let end = (input + self.pad).saturating_sub(base).div_ceil(dilation).min(self.window);
+        let start = self.pad.saturating_sub(base).div_ceil(dilation).min(end);
+        start..end
+    }
+
     /// Input coordinate that tap `k` scatters onto output `o` in a
     /// transposed window (`o = i * stride - pad + k * dilation`), if any.
     #[must_use]
@@ -144,6 +160,8 @@ pub const fn forward_output_len(
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
+
     use super::*;
 
     #[test]
@@ -160,6 +178,27 @@ mod tests {
             Err(KernelError::BadPadding)
         );
         assert_eq!(forward_output_len(7, 3, 2, 1, 1), Some(4));
+    }
+
+    #[test]
+    fn forward_taps_are_the_taps_inside_the_input() {
+        for window in 1..=5 {
+            for stride in 1..=3 {
+                for dilation in 1..=3 {
+                    for pad in 0..(window - 1) * dilation + 1 {
+                        for input in 1..=7 {
+                            let a = Axis { window, stride, pad, dilation };
+                            for o in 0..(input - 1 + pad) / stride + 1 {
+                                let inside: std::vec::Vec<usize> =
+                                    (0..window).filter(|&k| a.forward_tap(o, k, input).is_some()).collect();
+                                let taps: std::vec::Vec<usize> = a.forward_taps(o, input).collect();
+                                assert_eq!(taps, inside, "{a:?} o {o} input {input}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

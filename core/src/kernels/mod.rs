@@ -2,10 +2,11 @@
 //!
 //! [`reference`](mod@reference) holds the readable reference kernels: the definition of
 //! each operator's semantics (TFLite's reference kernels, exactly).
-//! Optimised kernels for a target will live beside it with the same
-//! signatures and are checked against it by randomized tests.
+//! [`optimized`] holds faster kernels beside them with the same signatures,
+//! checked against them by randomized tests and bit-exact with them.
 
 pub mod geometry;
+pub mod optimized;
 pub mod reference;
 
 pub use geometry::{Axis, Geometry};

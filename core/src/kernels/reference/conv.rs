@@ -38,7 +38,7 @@ impl ConvParams {
         Self { geometry, input_offset, output_offset, activation: Activation::NONE }
     }
 
-    fn check_offsets(&self, depth: usize) -> Result<(), KernelError> {
+    pub(crate) fn check_offsets(&self, depth: usize) -> Result<(), KernelError> {
         quant::check_input_offset(self.input_offset)?;
         quant::check_output_offset(self.output_offset)?;
         quant::check_depth(depth, self.input_offset, 0)

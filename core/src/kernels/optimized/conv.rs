@@ -1,0 +1,124 @@
+//! 2-D convolution with the window's geometry worked out once per output
+//! pixel instead of once per tap and output channel.
+
+use crate::KernelError;
+use crate::kernels::reference::conv::{ConvParams, ConvWeights};
+use crate::layout::{Tensor, TensorMut};
+use crate::quant::{self, ChannelParams};
+
+/// 2-D convolution: [`reference::conv2d`](crate::kernels::reference::conv2d)'s
+/// signature, checks (the same error for the same bad input, before
+/// anything is written) and outputs, bit for bit.
+///
+/// The reference finds each tap's input pixel through the window geometry
+/// for every output channel. Here the taps of an output pixel that fall
+/// inside the input are one range of filter rows and one of filter columns
+/// ([`Axis::forward_taps`](crate::kernels::Axis::forward_taps)), found once
+/// for all its channels; with a dilation of 1 along the width, the columns
+/// of one filter row are a single run of `columns × channels` bytes both in
+/// the NHWC input and in the OHWI filter, so each filter row is one dot
+/// product. The accumulator is the same integer: every partial sum is
+/// bounded by the depth check ([`quant::check_depth`]), so no grouping of
+/// the products overflows and int32 addition is exact.
+pub fn conv2d(
+    input: Tensor<'_>,
+    weights: &ConvWeights<'_>,
+    params: &ConvParams,
+    mut output: TensorMut<'_>,
+) -> Result<(), KernelError> {
+    let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
+    if fs.c != is.c || os.n != is.n || os.c != fs.n {
+        return Err(KernelError::ShapeMismatch);
+    }
+    let (ay, ax) = (params.geometry.height(fs.h), params.geometry.width(fs.w));
+    ay.check_forward(is.h, os.h)?;
+    ax.check_forward(is.w, os.w)?;
+    params.check_offsets(fs.item_len())?;
+    let channels = ChannelParams::new(weights.bias, weights.requant, fs.n)?;
+
+    let ic = is.c;
+    let (row_len, filter_row_len) = (is.w * ic, fs.w * ic);
+    let offset = params.input_offset;
+    let mut pixels = output.data_mut().chunks_exact_mut(os.c);
+    // Extents are at least 1 (`Shape::elements`), so no chunk length is 0.
+    for image in input.data().chunks_exact(is.h * row_len) {
+        for oy in 0..os.h {
+            let rows = ay.forward_taps(oy, is.h);
+            // The input row of the first tap row inside the input.
+            let top = (oy * ay.stride + rows.start * ay.dilation).saturating_sub(ay.pad);
+            for ox in 0..os.w {
+                let cols = ax.forward_taps(ox, is.w);
+                let (first_col, col_count) = (cols.start, cols.len());
+                let left = (ox * ax.stride + first_col * ax.dilation).saturating_sub(ax.pad);
+                // The window's runs: (input start, filter start, length).
+                let runs = || {
+                    rows.clone().enumerate().flat_map(move |(j, ky)| {
+                        let x_row = (top + j * ay.dilation) * row_len + left * ic;
+                        let w_row = ky * filter_row_len + first_col * ic;
+                        let (count, len) = if ax.dilation == 1 { (1, col_count * ic) } else { (col_count, ic) };
+                        (0..count).map(move |i| (x_row + i * ax.dilation * ic, w_row + i * ic, len))
+                    })
+                };
+                let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
+                // Two output channels at a time share each input load.
+                let mut filters = weights.filter.data().chunks_exact(fs.item_len());
+                let mut params_of = channels.iter();
+                let mut slots = out.iter_mut();
+                while let (Some(slot), Some(filter), Some((bias, requant))) =
+                    (slots.next(), filters.next(), params_of.next())
+                {
+                    let finish = |acc: i32, bias: i32, requant| {
+                        quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
+                    };
+                    if let (Some(slot2), Some(filter2), Some((bias2, requant2))) =
+                        (slots.next(), filters.next(), params_of.next())
+                    {
+                        let (mut acc, mut acc2) = (0i32, 0i32);
+                        for (x, w, len) in runs() {
+                            let (a, b) = dot2(run(image, x, len)?, offset, run(filter, w, len)?, run(filter2, w, len)?);
+                            (acc, acc2) = (acc.wrapping_add(a), acc2.wrapping_add(b));
+                        }
+                        (*slot, *slot2) = (finish(acc, bias, requant), finish(acc2, bias2, requant2));
+                    } else {
+                        let mut acc = 0i32;
+                        for (x, w, len) in runs() {
+                            acc = acc.wrapping_add(dot(run(image, x, len)?, offset, run(filter, w, len)?));
+                        }
+                        *slot = finish(acc, bias, requant);
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Sum over `a` and `b` of `(a + a_offset) * b`, as the reference's dot
+/// product, in wrapping arithmetic: the caller's depth check
+/// ([`quant::check_depth`]) proves that it cannot overflow, and wrapping
+/// operations compile to the same loop in test builds (overflow checks on)
+/// as in flight builds (off), where the checked ones would keep test builds
+/// from vectorising it.
+#[inline]
+fn dot(a: &[i8], a_offset: i32, b: &[i8]) -> i32 {
+    a.iter()
+        .zip(b)
+        .fold(0i32, |acc, (&x, &w)| acc.wrapping_add(i32::from(x).wrapping_add(a_offset).wrapping_mul(i32::from(w))))
+}
+
+/// [`dot`] of `a` with `b` and with `c`, loading `a` once for both.
+#[inline]
+fn dot2(a: &[i8], a_offset: i32, b: &[i8], c: &[i8]) -> (i32, i32) {
+    a.iter().zip(b).zip(c).fold((0i32, 0i32), |(s, t), ((&x, &w), &v)| {
+        let x = i32::from(x).wrapping_add(a_offset);
+        (s.wrapping_add(x.wrapping_mul(i32::from(w))), t.wrapping_add(x.wrapping_mul(i32::from(v))))
+    })
+}
+
+/// `len` bytes of `data` from `start`, or a [`KernelError::LengthMismatch`]:
+/// the checks above prove every run in bounds, so the error is unreachable
+/// but still a value rather than a panic.
+#[inline]
+fn run(data: &[i8], start: usize, len: usize) -> Result<&[i8], KernelError> {
+    data.get(start..start + len).ok_or(KernelError::LengthMismatch)
+}

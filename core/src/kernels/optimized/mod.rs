@@ -1,0 +1,11 @@
+//! Optimised int8 kernels: the operators of [`reference`](super::reference)
+//! that dominate the networks' instructions, with the same signatures, the
+//! same checks and the same outputs bit for bit, restructured for speed in
+//! portable safe Rust (the loops a target's compiler vectorises or
+//! pipelines; no target intrinsics yet). `core/tests/` runs every
+//! randomized case of an operator through both and the model executor
+//! calls these.
+
+pub mod conv;
+
+pub use conv::conv2d;
