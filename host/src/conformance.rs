@@ -246,6 +246,15 @@ impl<'a> Case<'a> {
             _ => k::transpose_conv2d,
         };
         run(input, &weights, &params, output).map_err(kernel)?;
+        if family == "conv_s8" {
+            // The kernel the executor runs must give the reference's bytes.
+            let mut optimized = vec![0i8; out.len()];
+            let output = TensorMut::new(output_shape, &mut optimized).map_err(kernel)?;
+            orbpose_core::kernels::optimized::conv2d(input, &weights, &params, output).map_err(kernel)?;
+            if optimized != out {
+                return Err("the optimised conv2d's output differs from the reference kernel's".into());
+            }
+        }
         Ok((out, expected))
     }
 

@@ -452,7 +452,7 @@ impl<'a> ValidatedModel<'a> {
                     output_offset: zp(y_id),
                     activation: clamp(fused)?,
                 };
-                k::conv2d(x, &w, &p, y)?;
+                crate::kernels::optimized::conv2d(x, &w, &p, y)?;
             }
             (
                 Op::TransposeConv2d { kernel, stride, fused, .. },
