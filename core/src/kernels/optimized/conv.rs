@@ -2,13 +2,13 @@
 //! pixel instead of once per tap and output channel.
 
 use crate::KernelError;
-use crate::kernels::reference::conv::{ConvParams, ConvWeights};
+use crate::kernels::reference::conv::{ConvParams, ConvWeights, Direction, check_dense};
 use crate::layout::{Tensor, TensorMut};
-use crate::quant::{self, ChannelParams};
+use crate::quant;
 
 /// 2-D convolution: [`reference::conv2d`](crate::kernels::reference::conv2d)'s
-/// signature, checks (the same error for the same bad input, before
-/// anything is written) and outputs, bit for bit.
+/// signature, checks (its own, so the same error for the same bad input,
+/// before anything is written) and outputs, bit for bit.
 ///
 /// The reference finds each tap's input pixel through the window geometry
 /// for every output channel. Here the taps of an output pixel that fall
@@ -27,14 +27,7 @@ pub fn conv2d(
     mut output: TensorMut<'_>,
 ) -> Result<(), KernelError> {
     let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
-    if fs.c != is.c || os.n != is.n || os.c != fs.n {
-        return Err(KernelError::ShapeMismatch);
-    }
-    let (ay, ax) = (params.geometry.height(fs.h), params.geometry.width(fs.w));
-    ay.check_forward(is.h, os.h)?;
-    ax.check_forward(is.w, os.w)?;
-    params.check_offsets(fs.item_len())?;
-    let channels = ChannelParams::new(weights.bias, weights.requant, fs.n)?;
+    let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Forward)?;
 
     let ic = is.c;
     let (row_len, filter_row_len) = (is.w * ic, fs.w * ic);

@@ -38,7 +38,7 @@ impl ConvParams {
         Self { geometry, input_offset, output_offset, activation: Activation::NONE }
     }
 
-    pub(crate) fn check_offsets(&self, depth: usize) -> Result<(), KernelError> {
+    fn check_offsets(&self, depth: usize) -> Result<(), KernelError> {
         quant::check_input_offset(self.input_offset)?;
         quant::check_output_offset(self.output_offset)?;
         quant::check_depth(depth, self.input_offset, 0)
@@ -64,7 +64,7 @@ pub fn conv2d(
 /// Which way a dense (all input channels per output) convolution maps
 /// input pixels to output pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Direction {
+pub(crate) enum Direction {
     /// `iy = oy*stride - pad + ky*dilation` (gather).
     Forward,
     /// `oy = iy*stride - pad + ky*dilation` (scatter, computed as a gather).
@@ -81,24 +81,11 @@ fn dense(
     direction: Direction,
 ) -> Result<(), KernelError> {
     let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
-    if fs.c != is.c || os.n != is.n || os.c != fs.n {
-        return Err(KernelError::ShapeMismatch);
-    }
-    let (ay, ax) = (params.geometry.height(fs.h), params.geometry.width(fs.w));
+    let (ay, ax, channels) = check_dense(&input, weights, params, &output, direction)?;
     let tap = match direction {
-        Direction::Forward => {
-            ay.check_forward(is.h, os.h)?;
-            ax.check_forward(is.w, os.w)?;
-            Axis::forward_tap
-        }
-        Direction::Transposed => {
-            ay.check_transposed(is.h, os.h)?;
-            ax.check_transposed(is.w, os.w)?;
-            Axis::transposed_tap
-        }
+        Direction::Forward => Axis::forward_tap,
+        Direction::Transposed => Axis::transposed_tap,
     };
-    params.check_offsets(fs.item_len())?;
-    let channels = ChannelParams::new(weights.bias, weights.requant, fs.n)?;
 
     let mut pixels = output.data_mut().chunks_exact_mut(os.c);
     for n in 0..os.n {
@@ -122,6 +109,37 @@ fn dense(
         }
     }
     Ok(())
+}
+
+/// Every check of a dense convolution, in order, before anything is
+/// written: shapes, both window axes, offsets and accumulator depth, bias
+/// and requantisation. Returns the axes and the per-channel parameters;
+/// the optimised kernels make the same checks by calling this.
+pub(crate) fn check_dense<'w>(
+    input: &Tensor<'_>,
+    weights: &ConvWeights<'w>,
+    params: &ConvParams,
+    output: &TensorMut<'_>,
+    direction: Direction,
+) -> Result<(Axis, Axis, ChannelParams<'w>), KernelError> {
+    let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
+    if fs.c != is.c || os.n != is.n || os.c != fs.n {
+        return Err(KernelError::ShapeMismatch);
+    }
+    let (ay, ax) = (params.geometry.height(fs.h), params.geometry.width(fs.w));
+    match direction {
+        Direction::Forward => {
+            ay.check_forward(is.h, os.h)?;
+            ax.check_forward(is.w, os.w)?;
+        }
+        Direction::Transposed => {
+            ay.check_transposed(is.h, os.h)?;
+            ax.check_transposed(is.w, os.w)?;
+        }
+    }
+    params.check_offsets(fs.item_len())?;
+    let channels = ChannelParams::new(weights.bias, weights.requant, fs.n)?;
+    Ok((ay, ax, channels))
 }
 
 /// Depthwise 2-D convolution, TFLite `DEPTHWISE_CONV_2D` int8 reference
