@@ -1,6 +1,7 @@
 //! Arbitrary shapes, parameters and data into every kernel's validated entry
-//! point. Properties: nothing panics (overflow checks are on), and a kernel
-//! that returns an error has not written its output.
+//! point. Properties: nothing panics (overflow checks are on), a kernel
+//! that returns an error has not written its output, and the optimised
+//! conv2d returns what the reference one does.
 #![no_main]
 
 use arbitrary::Arbitrary;
@@ -152,6 +153,16 @@ fn run(input: &Input) -> Result<(), KernelError> {
                     _ => k::transpose_conv2d(t, &weights, &params, out),
                 }
             });
+            if let Op::Conv = input.op {
+                // The optimised kernel the executor runs gives the
+                // reference's result: the same error, or the same bytes.
+                let (mut reference, mut optimized) = (vec![0x5a_i8; len(os)], vec![0x5a_i8; len(os)]);
+                let expected = TensorMut::new(os, &mut reference).and_then(|out| k::conv2d(t, &weights, &params, out));
+                let got = TensorMut::new(os, &mut optimized)
+                    .and_then(|out| orbpose_core::kernels::optimized::conv2d(t, &weights, &params, out));
+                assert_eq!(got, expected, "optimised conv2d's result differs from the reference's");
+                assert!(optimized == reference, "optimised conv2d's output differs from the reference's");
+            }
         }
         Op::FullyConnected => {
             let requant = if input.int(12) & 1 == 0 {
