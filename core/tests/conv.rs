@@ -1,8 +1,8 @@
 //! Property tests of the convolution kernels (conv2d, depthwise,
-//! transposed, and the optimised conv2d the executor runs) against a plain
-//! i64 reference, a float computation of the same quantised model, and
-//! invalid parameters; and of the optimised conv2d against the reference
-//! kernel, valid or not, byte for byte.
+//! transposed, and the optimised conv2d and transposed conv2d the executor
+//! runs) against a plain i64 reference, a float computation of the same
+//! quantised model, and invalid parameters; and of the optimised kernels
+//! against the reference ones, valid or not, byte for byte.
 #![allow(clippy::needless_range_loop, reason = "reference loops index the way the definitions are written")]
 
 mod common;
@@ -21,6 +21,8 @@ enum Mode {
     ConvOptimized,
     Depthwise,
     Transposed,
+    /// `transpose_conv2d` by [`optimized::transpose_conv2d`].
+    TransposedOptimized,
 }
 
 #[derive(Debug, Clone)]
@@ -41,7 +43,8 @@ struct Case {
 fn axis(mode: Mode) -> impl Strategy<Value = (usize, usize, usize, usize, usize, usize)> {
     (1usize..=7, 1usize..=4, 1usize..=3, 1usize..=3)
         .prop_flat_map(move |(input, window, stride, dilation)| {
-            let dilation = if mode == Mode::Transposed { 1 } else { dilation };
+            let transposed = matches!(mode, Mode::Transposed | Mode::TransposedOptimized);
+            let dilation = if transposed { 1 } else { dilation };
             let span = (window - 1) * dilation + 1;
             (Just((input, window, stride, dilation)), 0..span)
         })
@@ -50,7 +53,7 @@ fn axis(mode: Mode) -> impl Strategy<Value = (usize, usize, usize, usize, usize,
                 // Last window starts inside the padded input.
                 Mode::Conv | Mode::ConvOptimized | Mode::Depthwise => (input - 1 + pad) / stride + 1,
                 // Up to input * stride + span - 1 - pad.
-                Mode::Transposed => input * stride + window - 1 - pad,
+                Mode::Transposed | Mode::TransposedOptimized => input * stride + window - 1 - pad,
             };
             (Just((input, window, stride, dilation, pad)), 1..=max_out.max(1))
         })
@@ -157,7 +160,7 @@ fn reference_acc(c: &Case, d: &Data4) -> Vec<i64> {
                 }
             }
         }
-        Mode::Transposed => {
+        Mode::Transposed | Mode::TransposedOptimized => {
             for b in 0..n {
                 for iy in 0..ih {
                     for ixx in 0..iw {
@@ -205,6 +208,7 @@ fn run(c: &Case, d: &Data4, params: &ConvParams, out: &mut [i8]) -> Result<(), K
         Mode::ConvOptimized => optimized::conv2d(input, &weights, params, output),
         Mode::Depthwise => depthwise_conv2d(input, &weights, params, output),
         Mode::Transposed => transpose_conv2d(input, &weights, params, output),
+        Mode::TransposedOptimized => optimized::transpose_conv2d(input, &weights, params, output),
     }
 }
 
@@ -289,6 +293,31 @@ fn broken(mut c: Case, brk: Break, offset: i32) -> (Case, Data4, ConvParams) {
     (c, d, p)
 }
 
+/// `c` (a reference kernel's case), broken by `brk` if any, gives the same
+/// result through the optimised kernel `optimized`: the same bytes, or the
+/// same error with nothing written.
+fn check_optimized_equals_reference(
+    c: Case,
+    optimized: Mode,
+    brk: Option<Break>,
+    offset: i32,
+) -> Result<(), TestCaseError> {
+    let (c, d, p) = match brk {
+        Some(brk) => broken(c, brk, offset),
+        None => {
+            let (d, p) = (data(&c), params(&c));
+            (c, d, p)
+        }
+    };
+    let len: usize = c.output.iter().product();
+    let (mut expected_out, mut got_out) = (sentinel(len), sentinel(len));
+    let expected = run(&c, &d, &p, &mut expected_out);
+    let got = run(&Case { mode: optimized, ..c.clone() }, &d, &p, &mut got_out);
+    prop_assert_eq!(got, expected);
+    prop_assert_eq!(got_out, expected_out);
+    Ok(())
+}
+
 fn check_rejects(c: Case, brk: Break, offset: i32) -> Result<(), TestCaseError> {
     let (c, d, p) = broken(c, brk, offset);
     let mut out = sentinel(c.output.iter().product());
@@ -319,16 +348,23 @@ proptest! {
         brk in proptest::option::of(breaks()),
         offset in -1000i32..1000,
     ) {
-        let (c, d, p) = match brk {
-            Some(brk) => broken(c, brk, offset),
-            None => { let (d, p) = (data(&c), params(&c)); (c, d, p) }
-        };
-        let len: usize = c.output.iter().product();
-        let (mut reference, mut optimized) = (sentinel(len), sentinel(len));
-        let expected = run(&c, &d, &p, &mut reference);
-        let got = run(&Case { mode: Mode::ConvOptimized, ..c.clone() }, &d, &p, &mut optimized);
-        prop_assert_eq!(got, expected);
-        prop_assert_eq!(optimized, reference);
+        check_optimized_equals_reference(c, Mode::ConvOptimized, brk, offset)?;
+    }
+
+    #[test]
+    fn optimized_transpose_conv2d_matches_reference(c in case(Mode::TransposedOptimized)) {
+        check_against_reference(&c)?;
+    }
+
+    /// As for conv2d; a dilated transposed case (broken parameters give
+    /// them) runs the reference kernel.
+    #[test]
+    fn optimized_transpose_conv2d_equals_the_reference_kernel(
+        c in case(Mode::Transposed),
+        brk in proptest::option::of(breaks()),
+        offset in -1000i32..1000,
+    ) {
+        check_optimized_equals_reference(c, Mode::TransposedOptimized, brk, offset)?;
     }
 
     #[test]
@@ -343,7 +379,13 @@ proptest! {
 
     #[test]
     fn invalid_conv_parameters_are_errors(
-        c in prop_oneof![case(Mode::Conv), case(Mode::ConvOptimized), case(Mode::Depthwise), case(Mode::Transposed)],
+        c in prop_oneof![
+            case(Mode::Conv),
+            case(Mode::ConvOptimized),
+            case(Mode::Depthwise),
+            case(Mode::Transposed),
+            case(Mode::TransposedOptimized),
+        ],
         brk in breaks(),
         offset in -1000i32..1000,
     ) {

@@ -124,6 +124,26 @@ impl Axis {
         start..end
     }
 
+    /// The taps of output `o` in a transposed window with a dilation of 1,
+    /// each with the input coordinate it reads: exactly the `(k, i)` with
+    /// [`transposed_tap`](Self::transposed_tap)`(o, k, input) == Some(i)`,
+    /// in increasing `k`. They are every `stride`-th tap from
+    /// `(o + pad) % stride`, as far as the window and the input reach.
+    /// `None` for another dilation (or a stride of 0, which
+    /// [`check_transposed`](Self::check_transposed) refuses).
+    #[must_use]
+    pub fn transposed_taps(&self, o: usize, input: usize) -> Option<impl Iterator<Item = (usize, usize)> + Clone> {
+        if self.dilation != 1 || self.stride == 0 {
+            return None;
+        }
+        let (stride, t) = (self.stride, o + self.pad);
+        let (first, last_input) = (t % stride, t / stride);
+        // Tap first + j*stride reads input last_input - j.
+        let end = self.window.saturating_sub(first).div_ceil(stride).min(last_input + 1);
+        let start = (last_input + 1).saturating_sub(input).min(end);
+        Some((start..end).map(move |j| (first + j * stride, last_input - j)))
+    }
+
     /// Input coordinate that tap `k` scatters onto output `o` in a
     /// transposed window (`o = i * stride - pad + k * dilation`), if any.
     #[must_use]
@@ -199,6 +219,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn transposed_taps_are_the_taps_that_reach_the_output() {
+        for window in 1..=5 {
+            for stride in 1..=3 {
+                for pad in 0..window {
+                    for input in 1..=6 {
+                        let a = Axis { window, stride, pad, dilation: 1 };
+                        for o in 0..input * stride + window {
+                            let reach: std::vec::Vec<(usize, usize)> =
+                                (0..window).filter_map(|k| a.transposed_tap(o, k, input).map(|i| (k, i))).collect();
+                            let taps: std::vec::Vec<(usize, usize)> = a.transposed_taps(o, input).unwrap().collect();
+                            assert_eq!(taps, reach, "{a:?} o {o} input {input}");
+                        }
+                    }
+                }
+            }
+        }
+        assert!(Axis { window: 3, stride: 1, pad: 0, dilation: 2 }.transposed_taps(0, 4).is_none());
     }
 
     #[test]

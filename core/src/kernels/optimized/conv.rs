@@ -4,7 +4,7 @@
 use crate::KernelError;
 use crate::kernels::reference::conv::{ConvParams, ConvWeights, Direction, check_dense};
 use crate::layout::{Tensor, TensorMut};
-use crate::quant;
+use crate::quant::{self, ChannelParams};
 
 /// 2-D convolution: [`reference::conv2d`](crate::kernels::reference::conv2d)'s
 /// signature, checks (its own, so the same error for the same bad input,
@@ -31,7 +31,6 @@ pub fn conv2d(
 
     let ic = is.c;
     let (row_len, filter_row_len) = (is.w * ic, fs.w * ic);
-    let offset = params.input_offset;
     let mut pixels = output.data_mut().chunks_exact_mut(os.c);
     // Extents are at least 1 (`Shape::elements`), so no chunk length is 0.
     for image in input.data().chunks_exact(is.h * row_len) {
@@ -53,34 +52,93 @@ pub fn conv2d(
                     })
                 };
                 let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
-                // Two output channels at a time share each input load.
-                let mut filters = weights.filter.data().chunks_exact(fs.item_len());
-                let mut params_of = channels.iter();
-                let mut slots = out.iter_mut();
-                while let (Some(slot), Some(filter), Some((bias, requant))) =
-                    (slots.next(), filters.next(), params_of.next())
-                {
-                    let finish = |acc: i32, bias: i32, requant| {
-                        quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
-                    };
-                    if let (Some(slot2), Some(filter2), Some((bias2, requant2))) =
-                        (slots.next(), filters.next(), params_of.next())
-                    {
-                        let (mut acc, mut acc2) = (0i32, 0i32);
-                        for (x, w, len) in runs() {
-                            let (a, b) = dot2(run(image, x, len)?, offset, run(filter, w, len)?, run(filter2, w, len)?);
-                            (acc, acc2) = (acc.wrapping_add(a), acc2.wrapping_add(b));
-                        }
-                        (*slot, *slot2) = (finish(acc, bias, requant), finish(acc2, bias2, requant2));
-                    } else {
-                        let mut acc = 0i32;
-                        for (x, w, len) in runs() {
-                            acc = acc.wrapping_add(dot(run(image, x, len)?, offset, run(filter, w, len)?));
-                        }
-                        *slot = finish(acc, bias, requant);
-                    }
-                }
+                output_pixel(out, image, weights, &channels, params, runs)?;
             }
+        }
+    }
+    Ok(())
+}
+
+/// Transposed 2-D convolution:
+/// [`reference::transpose_conv2d`](crate::kernels::reference::transpose_conv2d)'s
+/// signature, checks (its own) and outputs, bit for bit.
+///
+/// The reference tries every tap of the window for every output channel of
+/// an output pixel, with a division and a remainder each. With a dilation
+/// of 1 (the only one the blob format gives a transposed convolution) the
+/// taps that reach an output pixel are every `stride`-th one along each
+/// axis ([`Axis::transposed_taps`](crate::kernels::Axis::transposed_taps)),
+/// each reading one input pixel: a 2×2 stride-2 layer has one tap per
+/// output pixel, a 1×1 stride-1 layer is a 1×1 convolution. Another
+/// dilation runs the reference kernel.
+pub fn transpose_conv2d(
+    input: Tensor<'_>,
+    weights: &ConvWeights<'_>,
+    params: &ConvParams,
+    mut output: TensorMut<'_>,
+) -> Result<(), KernelError> {
+    let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
+    let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Transposed)?;
+    let (Some(_), Some(_)) = (ay.transposed_taps(0, is.h), ax.transposed_taps(0, is.w)) else {
+        return crate::kernels::reference::transpose_conv2d(input, weights, params, output);
+    };
+    let ic = is.c;
+    let row_len = is.w * ic;
+    let mut pixels = output.data_mut().chunks_exact_mut(os.c);
+    for image in input.data().chunks_exact(is.h * row_len) {
+        for oy in 0..os.h {
+            let rows = ay.transposed_taps(oy, is.h).ok_or(KernelError::BadStride)?;
+            for ox in 0..os.w {
+                let cols = ax.transposed_taps(ox, is.w).ok_or(KernelError::BadStride)?;
+                let runs = || {
+                    let cols = cols.clone();
+                    rows.clone().flat_map(move |(ky, iy)| {
+                        cols.clone().map(move |(kx, ix)| ((iy * is.w + ix) * ic, (ky * fs.w + kx) * ic, ic))
+                    })
+                };
+                let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
+                output_pixel(out, image, weights, &channels, params, runs)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One output pixel of a dense convolution: for each output channel, the
+/// sum over the window's `runs` (input start in `image`, filter start,
+/// length) of their dot products, plus bias, requantised. Two output
+/// channels at a time share each input load.
+#[inline]
+fn output_pixel<R: Iterator<Item = (usize, usize, usize)>>(
+    out: &mut [i8],
+    image: &[i8],
+    weights: &ConvWeights<'_>,
+    channels: &ChannelParams<'_>,
+    params: &ConvParams,
+    runs: impl Fn() -> R,
+) -> Result<(), KernelError> {
+    let offset = params.input_offset;
+    let finish = |acc: i32, bias: i32, requant| {
+        quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
+    };
+    let mut filters = weights.filter.data().chunks_exact(weights.filter.shape().item_len());
+    let mut params_of = channels.iter();
+    let mut slots = out.iter_mut();
+    while let (Some(slot), Some(filter), Some((bias, requant))) = (slots.next(), filters.next(), params_of.next()) {
+        if let (Some(slot2), Some(filter2), Some((bias2, requant2))) = (slots.next(), filters.next(), params_of.next())
+        {
+            let (mut acc, mut acc2) = (0i32, 0i32);
+            for (x, w, len) in runs() {
+                let (a, b) = dot2(run(image, x, len)?, offset, run(filter, w, len)?, run(filter2, w, len)?);
+                (acc, acc2) = (acc.wrapping_add(a), acc2.wrapping_add(b));
+            }
+            (*slot, *slot2) = (finish(acc, bias, requant), finish(acc2, bias2, requant2));
+        } else {
+            let mut acc = 0i32;
+            for (x, w, len) in runs() {
+                acc = acc.wrapping_add(dot(run(image, x, len)?, offset, run(filter, w, len)?));
+            }
+            *slot = finish(acc, bias, requant);
         }
     }
     Ok(())

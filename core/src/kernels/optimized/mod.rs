@@ -8,4 +8,4 @@
 
 pub mod conv;
 
-pub use conv::conv2d;
+pub use conv::{conv2d, transpose_conv2d};
