@@ -1,7 +1,7 @@
 //! Arbitrary shapes, parameters and data into every kernel's validated entry
 //! point. Properties: nothing panics (overflow checks are on), a kernel
 //! that returns an error has not written its output, and the optimised
-//! conv2d returns what the reference one does.
+//! conv2d and transposed conv2d return what the reference ones do.
 #![no_main]
 
 use arbitrary::Arbitrary;
@@ -153,15 +153,27 @@ fn run(input: &Input) -> Result<(), KernelError> {
                     _ => k::transpose_conv2d(t, &weights, &params, out),
                 }
             });
-            if let Op::Conv = input.op {
-                // The optimised kernel the executor runs gives the
-                // reference's result: the same error, or the same bytes.
+            // The optimised kernels the executor runs give the reference's
+            // result: the same error, or the same bytes.
+            use orbpose_core::kernels::optimized;
+            type Kernel = fn(Tensor<'_>, &ConvWeights<'_>, &ConvParams, TensorMut<'_>) -> Result<(), KernelError>;
+            let pair: Option<(Kernel, Kernel)> = match input.op {
+                Op::Conv => Some((k::conv2d, optimized::conv2d)),
+                Op::Transposed => Some((k::transpose_conv2d, optimized::transpose_conv2d)),
+                _ => None,
+            };
+            if let Some((reference_kernel, optimized_kernel)) = pair {
                 let (mut reference, mut optimized) = (vec![0x5a_i8; len(os)], vec![0x5a_i8; len(os)]);
-                let expected = TensorMut::new(os, &mut reference).and_then(|out| k::conv2d(t, &weights, &params, out));
-                let got = TensorMut::new(os, &mut optimized)
-                    .and_then(|out| orbpose_core::kernels::optimized::conv2d(t, &weights, &params, out));
-                assert_eq!(got, expected, "optimised conv2d's result differs from the reference's");
-                assert!(optimized == reference, "optimised conv2d's output differs from the reference's");
+                let expected =
+                    TensorMut::new(os, &mut reference).and_then(|out| reference_kernel(t, &weights, &params, out));
+                let got =
+                    TensorMut::new(os, &mut optimized).and_then(|out| optimized_kernel(t, &weights, &params, out));
+                assert_eq!(got, expected, "{:?}: the optimised kernel's result differs from the reference's", input.op);
+                assert!(
+                    optimized == reference,
+                    "{:?}: the optimised kernel's output differs from the reference's",
+                    input.op
+                );
             }
         }
         Op::FullyConnected => {

@@ -246,13 +246,20 @@ impl<'a> Case<'a> {
             _ => k::transpose_conv2d,
         };
         run(input, &weights, &params, output).map_err(kernel)?;
-        if family == "conv_s8" {
-            // The kernel the executor runs must give the reference's bytes.
-            let mut optimized = vec![0i8; out.len()];
-            let output = TensorMut::new(output_shape, &mut optimized).map_err(kernel)?;
-            orbpose_core::kernels::optimized::conv2d(input, &weights, &params, output).map_err(kernel)?;
-            if optimized != out {
-                return Err("the optimised conv2d's output differs from the reference kernel's".into());
+        // The kernels the executor runs must give the reference's bytes.
+        type Kernel =
+            fn(Tensor<'_>, &ConvWeights<'_>, &ConvParams, TensorMut<'_>) -> std::result::Result<(), KernelError>;
+        let optimized: Option<Kernel> = match family {
+            "conv_s8" => Some(orbpose_core::kernels::optimized::conv2d),
+            "transpose_conv_s8" => Some(orbpose_core::kernels::optimized::transpose_conv2d),
+            _ => None,
+        };
+        if let Some(optimized) = optimized {
+            let mut bytes = vec![0i8; out.len()];
+            optimized(input, &weights, &params, TensorMut::new(output_shape, &mut bytes).map_err(kernel)?)
+                .map_err(kernel)?;
+            if bytes != out {
+                return Err(format!("the optimised {family} kernel's output differs from the reference kernel's"));
             }
         }
         Ok((out, expected))

@@ -470,7 +470,7 @@ impl<'a> ValidatedModel<'a> {
                     output_offset: zp(y_id),
                     activation: clamp(fused)?,
                 };
-                k::transpose_conv2d(x, &w, &p, y)?;
+                crate::kernels::optimized::transpose_conv2d(x, &w, &p, y)?;
             }
             (Op::FullyConnected { fused }, LayerParams::Dense { weights, bias, multipliers, shifts }) => {
                 let xs = shape(x_id);
