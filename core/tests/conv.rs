@@ -356,14 +356,19 @@ proptest! {
         check_against_reference(&c)?;
     }
 
-    /// As for conv2d; a dilated transposed case (broken parameters give
-    /// them) runs the reference kernel.
+    /// As for conv2d. With `dilate`, the case's height dilation is 2 (the
+    /// i64 reference above has none), which the optimised kernel hands to
+    /// the reference one.
     #[test]
     fn optimized_transpose_conv2d_equals_the_reference_kernel(
-        c in case(Mode::Transposed),
+        mut c in case(Mode::Transposed),
         brk in proptest::option::of(breaks()),
         offset in -1000i32..1000,
+        dilate in any::<bool>(),
     ) {
+        if dilate {
+            c.geometry.dilation_h = 2;
+        }
         check_optimized_equals_reference(c, Mode::TransposedOptimized, brk, offset)?;
     }
 
