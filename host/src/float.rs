@@ -160,6 +160,33 @@ fn bn_config() -> BatchNormConfig {
     BatchNormConfig { eps: 1e-5, remove_mean: true, affine: true, momentum: 0.1 }
 }
 
+/// A batch norm's input statistics, per channel (f64).
+struct Moments {
+    mean: Tensor,
+    /// Population variance.
+    var: Tensor,
+    /// Values per channel.
+    count: usize,
+}
+
+/// Sets layer `i`'s batch-norm running mean and variance in `varmap` to
+/// `update(old mean, old variance)`.
+fn set_running_statistics(
+    varmap: &VarMap,
+    i: usize,
+    update: impl FnOnce(&Tensor, &Tensor) -> Result<(Tensor, Tensor)>,
+) -> Result<()> {
+    let vars = varmap.data().lock().map_err(|_| candle_core::Error::Msg("var map poisoned".into()))?;
+    let slot = |name: &str| {
+        let key = format!("l{i}.bn.{name}");
+        vars.get(&key).ok_or_else(|| candle_core::Error::Msg(format!("no variable `{key}`")))
+    };
+    let (mean_slot, var_slot) = (slot("running_mean")?, slot("running_var")?);
+    let (mean, var) = update(mean_slot.as_tensor(), var_slot.as_tensor())?;
+    mean_slot.set(&mean.to_dtype(mean_slot.dtype())?)?;
+    var_slot.set(&var.to_dtype(var_slot.dtype())?)
+}
+
 fn relu_if(x: Tensor, fused: Fused) -> Result<Tensor> {
     match fused {
         Fused::Relu => x.relu(),
@@ -298,8 +325,50 @@ impl FloatNet {
         varmap: &VarMap,
         batches: impl IntoIterator<Item = Result<Tensor>>,
     ) -> Result<usize> {
+        let (moments, pairs) = self.batch_norm_moments(batches)?;
+        for (i, m) in moments.into_iter().enumerate() {
+            let Some(Moments { mean, var, .. }) = m else { continue };
+            set_running_statistics(varmap, i, |_, _| Ok((mean, var)))?;
+        }
+        Ok(pairs)
+    }
+
+    /// Sets every batch norm's running mean and variance to what `passes`
+    /// training passes over the one batch `x` leave them at (momentum 0.1,
+    /// the unbiased variance, as candle's batch norm updates them). The
+    /// network normalises on batch statistics in training, so every pass
+    /// over the same batch sees the same statistics `s`, and `passes`
+    /// updates `r ← 0.9·r + 0.1·s` come to `0.9^passes·r + (1 − 0.9^passes)·s`:
+    /// one pass instead of `passes`. The weights are not changed.
+    ///
+    /// # Errors
+    /// A forward pass fails, or `varmap` lacks a batch norm's statistics.
+    pub fn settle_batch_norm(&self, varmap: &VarMap, x: &Tensor, passes: i32) -> Result<()> {
+        if passes < 1 {
+            return Ok(());
+        }
+        // Measuring is itself the first training pass (it updates the
+        // running statistics once); the other `passes − 1` are the blend.
+        let (moments, _) = self.batch_norm_moments([Ok(x.clone())])?;
+        let keep = (1.0 - bn_config().momentum).powi(passes - 1);
+        for (i, m) in moments.into_iter().enumerate() {
+            let Some(Moments { mean, var, count }) = m else { continue };
+            let unbiased = (var * (count as f64 / (count as f64 - 1.0)))?;
+            let blend = |old: &Tensor, new: &Tensor| (old.to_dtype(DType::F64)? * keep)? + (new * (1.0 - keep))?;
+            set_running_statistics(varmap, i, |m, v| Ok((blend(m, &mean)?, blend(v, &unbiased)?)))?;
+        }
+        Ok(())
+    }
+
+    /// Per layer with a batch norm: the moments of its input over all of
+    /// `batches`, the network run on batch statistics as in training; and
+    /// the number of pairs.
+    fn batch_norm_moments(
+        &self,
+        batches: impl IntoIterator<Item = Result<Tensor>>,
+    ) -> Result<(Vec<Option<Moments>>, usize)> {
         // Per layer: sum and sum of squares per channel (f64), and the count.
-        let mut moments: Vec<Option<(Tensor, Tensor, usize)>> = vec![None; self.layers.len()];
+        let mut sums: Vec<Option<(Tensor, Tensor, usize)>> = vec![None; self.layers.len()];
         let mut pairs = 0;
         for x in batches {
             let x = x?;
@@ -311,7 +380,7 @@ impl FloatNet {
                 // Detached: the sums must not keep every batch's graph alive.
                 let y = y.detach().to_dtype(DType::F64)?.permute((1, 0, 2, 3))?.reshape((c, n * h * w))?;
                 let (sum, squares) = (y.sum(1)?, y.sqr()?.sum(1)?);
-                moments[i] = Some(match moments[i].take() {
+                sums[i] = Some(match sums[i].take() {
                     None => (sum, squares, n * h * w),
                     Some((s, q, k)) => ((s + sum)?, (q + squares)?, k + n * h * w),
                 });
@@ -320,18 +389,18 @@ impl FloatNet {
         if pairs == 0 {
             candle_core::bail!("no pairs to measure the batch norms on");
         }
-        let vars = varmap.data().lock().map_err(|_| candle_core::Error::Msg("var map poisoned".into()))?;
-        for (i, m) in moments.into_iter().enumerate() {
-            let Some((sum, squares, count)) = m else { continue };
-            let mean = (sum / count as f64)?;
-            let var = ((squares / count as f64)? - mean.sqr()?)?.relu()?;
-            for (name, value) in [("running_mean", mean), ("running_var", var)] {
-                let key = format!("l{i}.bn.{name}");
-                let slot = vars.get(&key).ok_or_else(|| candle_core::Error::Msg(format!("no variable `{key}`")))?;
-                slot.set(&value.to_dtype(slot.dtype())?)?;
-            }
-        }
-        Ok(pairs)
+        let moments = sums
+            .into_iter()
+            .map(|m| {
+                m.map(|(sum, squares, count)| {
+                    let mean = (sum / count as f64)?;
+                    let var = ((squares / count as f64)? - mean.sqr()?)?.relu()?;
+                    Ok(Moments { mean, var, count })
+                })
+                .transpose()
+            })
+            .collect::<Result<_>>()?;
+        Ok((moments, pairs))
     }
 
     /// [`Self::forward`], pushing each batch norm's input (layer, tensor)
@@ -487,6 +556,39 @@ mod tests {
             .iter()
             .flat_map(|&t| acts.tensors[usize::from(t)].flatten_all().unwrap().to_vec1::<f32>().unwrap())
             .collect()
+    }
+
+    /// Settling in one pass gives the running statistics that that many
+    /// training passes over the batch leave, to float rounding.
+    #[test]
+    fn settling_equals_training_passes() {
+        let arch = crate::inspect::arch_by_name("vipe-fusion").unwrap();
+        let s = arch.shape(arch.input());
+        let mut seed = 3;
+        let x = noise((2, s.c, s.h / 4, s.w / 4), &mut seed);
+        let statistics = |varmap: &VarMap| -> Vec<f32> {
+            let data = varmap.data().lock().unwrap();
+            let mut keys: Vec<&String> = data.keys().filter(|k| k.contains(".bn.running_")).collect();
+            keys.sort();
+            keys.iter().flat_map(|k| data[*k].as_tensor().to_vec1::<f32>().unwrap()).collect()
+        };
+        for passes in [1, 3, 40] {
+            let (trained, settled) = (VarMap::new(), VarMap::new());
+            let net = FloatNet::new(arch, &trained, 5, &Device::Cpu).unwrap();
+            for _ in 0..passes {
+                net.forward(&x, true).unwrap();
+            }
+            let net = FloatNet::new(arch, &settled, 5, &Device::Cpu).unwrap();
+            let initial = statistics(&settled);
+            net.settle_batch_norm(&settled, &x, passes).unwrap();
+            let (want, got) = (statistics(&trained), statistics(&settled));
+            assert_eq!(want.len(), got.len());
+            assert!(!want.is_empty());
+            let far = want.iter().zip(&got).map(|(w, g)| (w - g).abs() / w.abs().max(1e-3)).fold(0f32, f32::max);
+            assert!(far < 1e-4, "{passes} passes: {far}");
+            let moved = initial.iter().zip(&got).filter(|(a, b)| a != b).count();
+            assert!(moved > got.len() / 2, "{passes} passes: {moved} of {} moved", got.len());
+        }
     }
 
     /// Measured on one batch, the running statistics are that batch's, so

@@ -607,8 +607,11 @@ pub struct SeededExport {
     pub seed: u64,
     /// Calibration images.
     pub images: usize,
-    /// Train-mode passes that settle the batch-norm statistics.
-    pub bn_passes: usize,
+    /// Training passes over the images whose running statistics (momentum
+    /// 0.1) settle the batch norms: 40 leave 1.5 % of the initial ones in,
+    /// and the parity tolerances were set on networks settled so. Computed
+    /// in one pass ([`FloatNet::settle_batch_norm`]).
+    pub bn_passes: i32,
     /// How ranges are taken.
     pub method: RangeMethod,
 }
@@ -623,6 +626,14 @@ impl Default for SeededExport {
 /// statistics settled and ranges calibrated on synthetic images, and its
 /// int8 blob: the stand-in for trained weights in parity checks and budget
 /// reports.
+///
+/// The batch norms hold the statistics `bn_passes` training passes over
+/// the images leave, computed in one pass ([`FloatNet::settle_batch_norm`]):
+/// 40 passes run were 18 of the 19 s a `quantize --init-seed` of the fusion
+/// network took.
+///
+/// # Errors
+/// candle's or the exporter's.
 pub fn export_seeded(arch: &Arch, opts: &SeededExport) -> Result<(FloatNet, Vec<u8>)> {
     let device = candle_core::Device::Cpu;
     let varmap = candle_nn::VarMap::new();
@@ -630,9 +641,7 @@ pub fn export_seeded(arch: &Arch, opts: &SeededExport) -> Result<(FloatNet, Vec<
     let s = arch.shape(arch.input());
     let pixels = crate::parity::synthetic_images(opts.images, s.h, s.w, s.c, opts.seed + 1);
     let x = crate::parity::images_to_nchw(&pixels, opts.images, s.h, s.w, s.c, &device)?;
-    for _ in 0..opts.bn_passes {
-        net.forward(&x, true)?;
-    }
+    net.settle_batch_norm(&varmap, &x, opts.bn_passes)?;
     let calib = Calibration::measure(&net, &[x], opts.method)?;
     let blob = export(&net, &calib, IMAGE_INPUT)?;
     Ok((net, blob))
