@@ -12,16 +12,20 @@ source scripts/linted.sh
 
 embedded_targets=(thumbv7em-none-eabihf riscv32imac-unknown-none-elf)
 declare -A board_of=([thumbv7em-none-eabihf]=qemu-m7 [riscv32imac-unknown-none-elf]=qemu-rv32)
+# Core's features for each target's lint: the M7 firmware turns on the DSP
+# dot products (`arm-dsp`), which only an Arm build compiles.
+declare -A core_features_of=([thumbv7em-none-eabihf]=arm-dsp [riscv32imac-unknown-none-elf]=)
 # The firmware is built where the QEMU tests build it, so they reuse it.
 firmware_target_dir="$PWD/target/qemu"
 
 for target in "${embedded_targets[@]}"; do
     board=${board_of[$target]}
     step "core is no_std + no alloc on $target; firmware $board links with no allocator (clippy)"
-    # Core alone (no features) in the firmware's target directory and
-    # profile, so that both share their dependencies' builds.
+    # Core alone (no features but the target's DSP one) in the firmware's
+    # target directory and profile, so that both share their dependencies'
+    # builds.
     CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-core \
-        --target "$target" -- -D warnings
+        --features "${core_features_of[$target]}" --target "$target" -- -D warnings
     # Linted in check mode, then built by plain rustc: clippy's driver
     # compiles with MIR optimisations off, and the QEMU tests run (and
     # count the instructions of) the binary as it is flashed, built where

@@ -6,6 +6,13 @@ use crate::kernels::reference::conv::{ConvParams, ConvWeights, Direction, check_
 use crate::layout::{Tensor, TensorMut};
 use crate::quant::{self, ChannelParams};
 
+// The dot products: on the DSP extension where the firmware turns it on,
+// else the portable loops.
+#[cfg(not(all(feature = "arm-dsp", target_arch = "arm")))]
+use super::dot::{dot, dot2};
+#[cfg(all(feature = "arm-dsp", target_arch = "arm"))]
+use super::dsp::{dot, dot2};
+
 /// 2-D convolution: [`reference::conv2d`](crate::kernels::reference::conv2d)'s
 /// signature, checks (its own, so the same error for the same bad input,
 /// before anything is written) and outputs, bit for bit.
@@ -142,28 +149,6 @@ fn output_pixel<R: Iterator<Item = (usize, usize, usize)>>(
         }
     }
     Ok(())
-}
-
-/// Sum over `a` and `b` of `(a + a_offset) * b`, as the reference's dot
-/// product, in wrapping arithmetic: the caller's depth check
-/// ([`quant::check_depth`]) proves that it cannot overflow, and wrapping
-/// operations compile to the same loop in test builds (overflow checks on)
-/// as in flight builds (off), where the checked ones would keep test builds
-/// from vectorising it.
-#[inline]
-fn dot(a: &[i8], a_offset: i32, b: &[i8]) -> i32 {
-    a.iter()
-        .zip(b)
-        .fold(0i32, |acc, (&x, &w)| acc.wrapping_add(i32::from(x).wrapping_add(a_offset).wrapping_mul(i32::from(w))))
-}
-
-/// [`dot`] of `a` with `b` and with `c`, loading `a` once for both.
-#[inline]
-fn dot2(a: &[i8], a_offset: i32, b: &[i8], c: &[i8]) -> (i32, i32) {
-    a.iter().zip(b).zip(c).fold((0i32, 0i32), |(s, t), ((&x, &w), &v)| {
-        let x = i32::from(x).wrapping_add(a_offset);
-        (s.wrapping_add(x.wrapping_mul(i32::from(w))), t.wrapping_add(x.wrapping_mul(i32::from(v))))
-    })
 }
 
 /// `len` bytes of `data` from `start`, or a [`KernelError::LengthMismatch`]:

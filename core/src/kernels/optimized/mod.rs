@@ -2,10 +2,12 @@
 //! that dominate the networks' instructions, with the same signatures, the
 //! same checks and the same outputs bit for bit, restructured for speed in
 //! portable safe Rust (the loops a target's compiler vectorises or
-//! pipelines; no target intrinsics yet). `core/tests/` runs every
-//! randomized case of an operator through both and the model executor
-//! calls these.
+//! pipelines), and on the Armv7E-M DSP extension where the `arm-dsp`
+//! feature turns it on ([`dsp`]). `core/tests/` runs every randomized case
+//! of an operator through both and the model executor calls these.
 
 pub mod conv;
+mod dot;
+pub mod dsp;
 
 pub use conv::{conv2d, transpose_conv2d};
