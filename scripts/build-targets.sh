@@ -6,6 +6,12 @@
 # binaries linked one after another), so test-all.sh runs this in the
 # background at the lowest priority, in the core time rustdoc and the host
 # build and tests leave idle. Runs alone too.
+#
+# Two lanes run side by side, each one step after another: the QEMU
+# firmware, and the real boards then the fuzz targets. After the host tests
+# the background has the machine to itself, and one lane left a core idle
+# through every single-threaded link: the cold run's last 247 s were this
+# script alone. Each lane's log is shown when both are done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/linted.sh
@@ -18,23 +24,25 @@ declare -A core_features_of=([thumbv7em-none-eabihf]=arm-dsp [riscv32imac-unknow
 # The firmware is built where the QEMU tests build it, so they reuse it.
 firmware_target_dir="$PWD/target/qemu"
 
-for target in "${embedded_targets[@]}"; do
-    board=${board_of[$target]}
-    step "core is no_std + no alloc on $target; firmware $board links with no allocator (clippy)"
-    # Core alone (no features but the target's DSP one) in the firmware's
-    # target directory and profile, so that both share their dependencies'
-    # builds.
-    CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-core \
-        --features "${core_features_of[$target]}" --target "$target" -- -D warnings
-    # Linted in check mode, then built by plain rustc: clippy's driver
-    # compiles with MIR optimisations off, and the QEMU tests run (and
-    # count the instructions of) the binary as it is flashed, built where
-    # they reuse this build's dependencies.
-    CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-firmware \
-        --features "$board" --bins --target "$target" -- -D warnings
-    CARGO_TARGET_DIR="$firmware_target_dir" cargo build --locked --release -p orbpose-firmware \
-        --features "$board" --bins --target "$target"
-done
+qemu_firmware() {
+    for target in "${embedded_targets[@]}"; do
+        board=${board_of[$target]}
+        step "core is no_std + no alloc on $target; firmware $board links with no allocator (clippy)"
+        # Core alone (no features but the target's DSP one) in the firmware's
+        # target directory and profile, so that both share their dependencies'
+        # builds.
+        CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-core \
+            --features "${core_features_of[$target]}" --target "$target" -- -D warnings
+        # Linted in check mode, then built by plain rustc: clippy's driver
+        # compiles with MIR optimisations off, and the QEMU tests run (and
+        # count the instructions of) the binary as it is flashed, built where
+        # they reuse this build's dependencies.
+        CARGO_TARGET_DIR="$firmware_target_dir" cargo clippy --locked --release -p orbpose-firmware \
+            --features "$board" --bins --target "$target" -- -D warnings
+        CARGO_TARGET_DIR="$firmware_target_dir" cargo build --locked --release -p orbpose-firmware \
+            --features "$board" --bins --target "$target"
+    done
+}
 
 # The real boards: built and linted, never run (boards/*/README.md). Each is
 # its own workspace whose .cargo/config.toml sets the target and the flash
@@ -44,18 +52,37 @@ llvm_size="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/^host: /
 [ -x "$llvm_size" ] || llvm_size=llvm-size  # llvm-tools missing: the system one
 declare -A board_elf=([stm32h743]=thumbv7em-none-eabihf/release/orbpose-stm32h743
                       [esp32p4]=riscv32imafc-unknown-none-elf/release/orbpose-esp32p4)
-for b in stm32h743 esp32p4; do
-    step "real board $b: format, release build with clippy (not run), section sizes"
-    (
-        cd "boards/$b"
-        export CARGO_TARGET_DIR="$boards_target_dir"
-        cargo fmt --check
-        linted cargo build --locked --release
-    )
-    python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
+boards_and_fuzz() {
+    for b in stm32h743 esp32p4; do
+        step "real board $b: format, release build with clippy (not run), section sizes"
+        (
+            cd "boards/$b"
+            export CARGO_TARGET_DIR="$boards_target_dir"
+            cargo fmt --check
+            linted cargo build --locked --release
+        )
+        python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
+    done
+
+    step "fuzz targets: build (nightly, sanitizers)"
+    cargo +nightly fuzz build --fuzz-dir fuzz
+}
+
+logs=$(mktemp -d)
+qemu_firmware >"$logs/firmware" 2>&1 &
+firmware_pid=$!
+boards_and_fuzz >"$logs/boards" 2>&1 &
+boards_pid=$!
+firmware_rc=0 boards_rc=0
+wait "$firmware_pid" || firmware_rc=$?
+wait "$boards_pid" || boards_rc=$?
+for lane in firmware boards; do
+    echo "--- lane: $lane"
+    cat "$logs/$lane"
 done
-
-step "fuzz targets: build (nightly, sanitizers)"
-cargo +nightly fuzz build --fuzz-dir fuzz
-
+rm -rf "$logs"
+if [ "$firmware_rc" != 0 ] || [ "$boards_rc" != 0 ]; then
+    echo "a lane FAILED: QEMU firmware exit $firmware_rc, real boards and fuzz exit $boards_rc"
+    exit 1
+fi
 step "targets built"
