@@ -150,11 +150,14 @@ pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
     println!("  maps:");
     for o in r["maps_per_object"].as_array().into_iter().flatten() {
         println!(
-            "    {:<16} mask IoU {:.3}, XYZ error {:.1} mm, XYZ spread {:.2} of the truth's",
+            "    {:<16} mask IoU {:.3}, XYZ error {:.1} mm, XYZ spread {:.2} of the truth's; \
+             SRM regions right {:.3}, SRM spread {:.2}",
             o["object"].as_str().unwrap_or(""),
             o["mean_mask_iou"].as_f64().unwrap_or(f64::NAN),
             o["mean_xyz_error_mm"].as_f64().unwrap_or(f64::NAN),
-            o["mean_xyz_spread_ratio"].as_f64().unwrap_or(f64::NAN)
+            o["mean_xyz_spread_ratio"].as_f64().unwrap_or(f64::NAN),
+            o["mean_srm_accuracy"].as_f64().unwrap_or(f64::NAN),
+            o["mean_srm_spread_ratio"].as_f64().unwrap_or(f64::NAN)
         );
     }
     for (label, key) in [("network", "network"), ("EPnP + RANSAC", "epnp"), ("fused", "fused")] {

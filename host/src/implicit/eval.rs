@@ -22,7 +22,7 @@ use orbpose_core::roi::Roi;
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
-use super::data::{GtSet, RoiSample, ZOOM_SCALE, roi_sample};
+use super::data::{GtSet, ObjectModel, RoiSample, ZOOM_SCALE, roi_sample};
 use super::train::{PoseOutputs, canonical_rotation, float_outputs, prepare, roi_input, trainable};
 use crate::eval::add::{self, AddScore};
 use crate::float::FloatNet;
@@ -99,6 +99,16 @@ pub struct InstanceResult {
     /// the right size; a network that hedges towards the object's mean
     /// gives less, and EPnP on such a map puts the object too near.
     pub xyz_spread_ratio: f64,
+    /// The share of the instance's cells whose surface region, the SRM
+    /// head's most likely class, is the truth's (canonical for the
+    /// symmetric object, as trained).
+    pub srm_accuracy: f64,
+    /// [`Self::xyz_spread_ratio`] of the SRM map read as points: each
+    /// cell's most likely region's keypoint (the background class as the
+    /// object's origin). Cross-entropy picks a region rather than
+    /// averaging them, so where the XYZ map hedges between look-alike
+    /// parts of the object this stays near 1 if the SRM head commits.
+    pub srm_spread_ratio: f64,
     /// Whether it had a box to crop (always, with the ground-truth boxes; a
     /// detector may miss it, and then nothing else here is measured).
     pub detected: bool,
@@ -110,13 +120,19 @@ struct MapErrors {
     mask_iou: f64,
     xyz_error_m: f64,
     xyz_spread_ratio: f64,
+    srm_accuracy: f64,
+    srm_spread_ratio: f64,
 }
 
-/// Mask IoU, mean XYZ error (metres) and XYZ spread ratio of `out`
-/// against `sample`, the XYZ figures on the sample's object cells.
-fn map_errors(out: &PoseOutputs, sample: &RoiSample, half_extent: [f32; 3]) -> MapErrors {
+/// Mask IoU, mean XYZ error (metres), XYZ spread ratio and the SRM
+/// figures of `out` against `sample`, all but the IoU on the sample's
+/// object cells.
+fn map_errors(out: &PoseOutputs, sample: &RoiSample, model: &ObjectModel) -> MapErrors {
+    let half_extent = model.half_extent;
     let (mut inter, mut union, mut err) = (0usize, 0usize, 0f64);
     let (mut predicted, mut truth) = (Vec::new(), Vec::new());
+    let (mut regions_right, mut region_points) = (0usize, Vec::new());
+    let classes = model.keypoints.len() + 1;
     for (k, &t) in sample.mask.iter().enumerate() {
         let (p, t) = (out.mask.get(k).is_some_and(|&m| m > 0.0), t > 0.5);
         inter += usize::from(p && t);
@@ -128,14 +144,22 @@ fn map_errors(out: &PoseOutputs, sample: &RoiSample, half_extent: [f32; 3]) -> M
             err += (0..3).map(|a| (q[a] - g[a]).powi(2)).sum::<f64>().sqrt();
             predicted.push(q);
             truth.push(g);
+            let logits = out.srm.get(classes * k..classes * (k + 1)).unwrap_or_default();
+            let region = logits.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map_or(0, |(c, _)| c);
+            regions_right += usize::from(sample.srm.get(k).is_some_and(|&r| r as usize == region));
+            let point = region.checked_sub(1).and_then(|r| model.keypoints.get(r)).copied().unwrap_or_default();
+            region_points.push(point.map(f64::from));
         }
     }
     let on = truth.len();
     let truth_spread = spread(&truth);
+    let ratio = |points: &[[f64; 3]]| if truth_spread > 0.0 { spread(points) / truth_spread } else { 1.0 };
     MapErrors {
         mask_iou: if union > 0 { inter as f64 / union as f64 } else { 1.0 },
         xyz_error_m: if on > 0 { err / on as f64 } else { 0.0 },
-        xyz_spread_ratio: if truth_spread > 0.0 { spread(&predicted) / truth_spread } else { 1.0 },
+        xyz_spread_ratio: ratio(&predicted),
+        srm_accuracy: if on > 0 { regions_right as f64 / on as f64 } else { 0.0 },
+        srm_spread_ratio: ratio(&region_points),
     }
 }
 
@@ -268,6 +292,8 @@ fn evaluate_one(
             mask_iou: 0.0,
             xyz_error_m: 0.0,
             xyz_spread_ratio: 0.0,
+            srm_accuracy: 0.0,
+            srm_spread_ratio: 0.0,
             detected: false,
         });
     };
@@ -295,7 +321,7 @@ fn evaluate_one(
     let (network, epnp) = (mean.mean(), epnp_mean.mean());
     let fused = network.map(|n| implicit::fuse_pose(&n, epnp.as_ref(), model.symmetric));
     // The XYZ targets as trained: canonical for the symmetric object.
-    let maps = map_errors(&out, &prepare(set, inst, sample).sample, model.half_extent);
+    let maps = map_errors(&out, &prepare(set, inst, sample).sample, model);
     Ok(InstanceResult {
         instance: i,
         truth,
@@ -306,6 +332,8 @@ fn evaluate_one(
         mask_iou: maps.mask_iou,
         xyz_error_m: maps.xyz_error_m,
         xyz_spread_ratio: maps.xyz_spread_ratio,
+        srm_accuracy: maps.srm_accuracy,
+        srm_spread_ratio: maps.srm_spread_ratio,
         detected: true,
     })
 }
@@ -451,7 +479,7 @@ const ESTIMATES: [(&str, Pick); 3] = [("network", |r| r.network), ("epnp", |r| r
 /// One CSV row per instance of `results` (a header first): what it was
 /// (pair, object, visible fraction, visible box size in pixels, true
 /// translation), its maps (correspondences, mask IoU, XYZ error and
-/// spread), and for each estimate (network, EPnP, fused) its ADD(-S)
+/// spread, SRM accuracy and spread), and for each estimate (network, EPnP, fused) its ADD(-S)
 /// error, whether that is under 0.1 diameter (as [`report`] counts it),
 /// its rotation error (empty for a symmetric object: ADD-S ignores it)
 /// and its translation error per axis, signed (estimate minus truth);
@@ -463,7 +491,7 @@ pub fn instances_csv(set: &GtSet, results: &[InstanceResult]) -> String {
     use std::fmt::Write as _;
     let mut out = String::from(
         "instance,pair,object,visible_fraction,box_w_px,box_h_px,x_mm,y_mm,z_mm,detected,correspondences,\
-         mask_iou,xyz_error_mm,xyz_spread_ratio",
+         mask_iou,xyz_error_mm,xyz_spread_ratio,srm_accuracy,srm_spread_ratio",
     );
     for (name, _) in &ESTIMATES {
         for column in ["error_mm", "correct", "rotation_deg", "dx_mm", "dy_mm", "dz_mm"] {
@@ -479,7 +507,7 @@ pub fn instances_csv(set: &GtSet, results: &[InstanceResult]) -> String {
         let t = inst.translation.map(|v| 1000.0 * v);
         let _ = write!(
             out,
-            "{},{},{},{:.4},{w},{h},{:.1},{:.1},{:.1},{},{},{:.4},{:.1},{:.4}",
+            "{},{},{},{:.4},{w},{h},{:.1},{:.1},{:.1},{},{},{:.4},{:.1},{:.4},{:.4},{:.4}",
             r.instance,
             inst.pair,
             model.name,
@@ -491,7 +519,9 @@ pub fn instances_csv(set: &GtSet, results: &[InstanceResult]) -> String {
             r.correspondences,
             r.mask_iou,
             1000.0 * r.xyz_error_m,
-            r.xyz_spread_ratio
+            r.xyz_spread_ratio,
+            r.srm_accuracy,
+            r.srm_spread_ratio
         );
         for (_, pick) in &ESTIMATES {
             let error = pick(r).and_then(|e| Some((e, add::error(&model.points, model.symmetric, &e, &r.truth)?)));
@@ -546,6 +576,8 @@ fn maps_per_object(set: &GtSet, detected: &[&InstanceResult]) -> Value {
                 "mean_mask_iou": mean(|r| r.mask_iou),
                 "mean_xyz_error_mm": mean(|r| 1000.0 * r.xyz_error_m),
                 "mean_xyz_spread_ratio": mean(|r| r.xyz_spread_ratio),
+                "mean_srm_accuracy": mean(|r| r.srm_accuracy),
+                "mean_srm_spread_ratio": mean(|r| r.srm_spread_ratio),
             })
         })
     });
@@ -596,9 +628,15 @@ mod tests {
         for (slot, v) in rt.iter_mut().zip(allo.iter().flatten().chain(&s)) {
             *slot = *v;
         }
+        let classes = set.objects[inst.object].keypoints.len() + 1;
+        let srm = trained
+            .sample
+            .srm
+            .iter()
+            .flat_map(|&r| (0..classes).map(move |c| if c == r as usize { 10.0 } else { -10.0 }));
         PoseOutputs {
             mask: sample.mask.iter().map(|&m| if m > 0.5 { 10.0 } else { -10.0 }).collect(),
-            srm: Vec::new(),
+            srm: srm.collect(),
             xyz: trained.sample.xyz.iter().flat_map(|v| v.iter().copied()).collect(),
             rt,
         }
@@ -655,6 +693,26 @@ mod tests {
         }
     }
 
+    /// An SRM head that answers one region everywhere: few regions right
+    /// and, as points, no spread at all; the XYZ figures do not move.
+    #[test]
+    fn a_collapsed_srm_has_no_spread() {
+        let (set, _) = rendered_set();
+        let results = on_oracle(None, 1, |o| {
+            let classes = o.srm.len() / o.mask.len();
+            for (k, v) in o.srm.iter_mut().enumerate() {
+                *v = if k % classes == 1 { 10.0 } else { -10.0 };
+            }
+        })
+        .unwrap();
+        let r = report(set, &results, "collapsed");
+        for o in r["maps_per_object"].as_array().unwrap() {
+            assert!(o["mean_srm_accuracy"].as_f64().unwrap() < 0.5, "{o}");
+            assert!(o["mean_srm_spread_ratio"].as_f64().unwrap() < 1e-9, "{o}");
+            assert!((o["mean_xyz_spread_ratio"].as_f64().unwrap() - 1.0).abs() < 1e-6, "{o}");
+        }
+    }
+
     #[test]
     fn quantiles_interpolate_between_ranks() {
         assert_eq!(quantile(&[], 0.5), 0.0);
@@ -684,6 +742,11 @@ mod tests {
         for o in r["maps_per_object"].as_array().unwrap() {
             let ratio = o["mean_xyz_spread_ratio"].as_f64().unwrap();
             assert!((ratio - 1.0).abs() < 1e-6, "{o}");
+            // Every region right; as points, the regions' keypoints spread
+            // about as the surface does (16 of them, not every point).
+            assert_eq!(o["mean_srm_accuracy"].as_f64(), Some(1.0), "{o}");
+            let srm = o["mean_srm_spread_ratio"].as_f64().unwrap();
+            assert!((0.6..1.2).contains(&srm), "{o}");
         }
         // The targets are the pixels containing the cell centres, up to half
         // a pixel off the cell centre EPnP pairs them with: on the thin panel
