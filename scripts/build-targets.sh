@@ -7,12 +7,11 @@
 # background at the lowest priority, in the core time rustdoc and the host
 # build and tests leave idle. Runs alone too.
 #
-# Three lanes run side by side, one per target directory (cargo builds one
-# at a time in each), each one step after another: the QEMU firmware, the
-# real boards, the fuzz targets. After the host tests the background has
-# the machine to itself, and one lane left a core idle through every
-# single-threaded link: the cold run's last 247 s were this script alone.
-# Each lane's log is shown when all are done.
+# Two lanes run side by side, each one step after another: the QEMU
+# firmware, and the real boards then the fuzz targets. After the host tests
+# the background has the machine to itself, and one lane left a core idle
+# through every single-threaded link: the cold run's last 247 s were this
+# script alone. Each lane's log is shown when both are done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/linted.sh
@@ -53,7 +52,7 @@ llvm_size="$(rustc --print sysroot)/lib/rustlib/$(rustc -vV | sed -n 's/^host: /
 [ -x "$llvm_size" ] || llvm_size=llvm-size  # llvm-tools missing: the system one
 declare -A board_elf=([stm32h743]=thumbv7em-none-eabihf/release/orbpose-stm32h743
                       [esp32p4]=riscv32imafc-unknown-none-elf/release/orbpose-esp32p4)
-real_boards() {
+boards_and_fuzz() {
     for b in stm32h743 esp32p4; do
         step "real board $b: format, release build with clippy (not run), section sizes"
         (
@@ -64,31 +63,26 @@ real_boards() {
         )
         python3 boards/sizes.py "$llvm_size" "$b" "$boards_target_dir/${board_elf[$b]}"
     done
-}
 
-fuzz_targets() {
     step "fuzz targets: build (nightly, sanitizers)"
     cargo +nightly fuzz build --fuzz-dir fuzz
 }
 
-lanes=(qemu_firmware real_boards fuzz_targets)
 logs=$(mktemp -d)
-declare -A pid_of
-for lane in "${lanes[@]}"; do
-    "$lane" >"$logs/$lane" 2>&1 &
-    pid_of[$lane]=$!
-done
-failed=()
-for lane in "${lanes[@]}"; do
-    wait "${pid_of[$lane]}" || failed+=("$lane")
-done
-for lane in "${lanes[@]}"; do
+qemu_firmware >"$logs/firmware" 2>&1 &
+firmware_pid=$!
+boards_and_fuzz >"$logs/boards" 2>&1 &
+boards_pid=$!
+firmware_rc=0 boards_rc=0
+wait "$firmware_pid" || firmware_rc=$?
+wait "$boards_pid" || boards_rc=$?
+for lane in firmware boards; do
     echo "--- lane: $lane"
     cat "$logs/$lane"
 done
 rm -rf "$logs"
-if [ "${#failed[@]}" != 0 ]; then
-    echo "FAILED: ${failed[*]} (the lane's log above says which step)"
+if [ "$firmware_rc" != 0 ] || [ "$boards_rc" != 0 ]; then
+    echo "a lane FAILED: QEMU firmware exit $firmware_rc, real boards and fuzz exit $boards_rc"
     exit 1
 fi
 step "targets built"
