@@ -6,12 +6,12 @@
 
 use arbitrary::Arbitrary;
 use libfuzzer_sys::fuzz_target;
-use orbpose_core::kernels::Geometry;
 use orbpose_core::kernels::reference::activation::LutQuant;
 use orbpose_core::kernels::reference::{
     self as k, AddParams, ConcatInput, ConvParams, ConvWeights, EcaParams, FullyConnectedParams, Lut, MulParams,
     Padding4, PoolParams, ScseParams,
 };
+use orbpose_core::kernels::{ConvKernel, Geometry};
 use orbpose_core::quant::{self, Requantization};
 use orbpose_core::{Activation, KernelError, Requant, Shape, Tensor, TensorMut};
 
@@ -156,8 +156,7 @@ fn run(input: &Input) -> Result<(), KernelError> {
             // The optimised kernels the executor runs give the reference's
             // result: the same error, or the same bytes.
             use orbpose_core::kernels::optimized;
-            type Kernel = fn(Tensor<'_>, &ConvWeights<'_>, &ConvParams, TensorMut<'_>) -> Result<(), KernelError>;
-            let pair: Option<(Kernel, Kernel)> = match input.op {
+            let pair: Option<(ConvKernel, ConvKernel)> = match input.op {
                 Op::Conv => Some((k::conv2d, optimized::conv2d)),
                 Op::Transposed => Some((k::transpose_conv2d, optimized::transpose_conv2d)),
                 _ => None,

@@ -10,10 +10,10 @@
 use std::fmt;
 use std::path::Path;
 
-use orbpose_core::kernels::Geometry;
 use orbpose_core::kernels::reference::{
     self as k, AddParams, ConvParams, ConvWeights, FullyConnectedParams, MulParams, Padding4, PoolParams,
 };
+use orbpose_core::kernels::{ConvKernel, Geometry};
 use orbpose_core::quant::Requantization;
 use orbpose_core::{Activation, KernelError, Requant, Shape, Tensor, TensorMut};
 use serde_json::{Map, Value};
@@ -247,9 +247,7 @@ impl<'a> Case<'a> {
         };
         run(input, &weights, &params, output).map_err(kernel)?;
         // The kernels the executor runs must give the reference's bytes.
-        type Kernel =
-            fn(Tensor<'_>, &ConvWeights<'_>, &ConvParams, TensorMut<'_>) -> std::result::Result<(), KernelError>;
-        let optimized: Option<Kernel> = match family {
+        let optimized: Option<ConvKernel> = match family {
             "conv_s8" => Some(orbpose_core::kernels::optimized::conv2d),
             "transpose_conv_s8" => Some(orbpose_core::kernels::optimized::transpose_conv2d),
             _ => None,
