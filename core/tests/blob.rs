@@ -180,6 +180,44 @@ fn out_of_range_parameters_are_refused_even_with_good_crcs() {
     assert_eq!(validate(&TINY, &bad), Err(ModelError::Parameter));
 }
 
+/// A zero point among an ECA or scSE layer's scalars outside int8 (the
+/// fuzzer's `i32::MIN`, whose negation overflowed) is a bad parameter, with
+/// good CRCs: each of the scalars that are zero points, one at a time.
+#[test]
+fn operator_zero_points_outside_int8_are_refused() {
+    let cases = [3, 6].into_iter().map(|i| (true, i));
+    let cases = cases.chain([0, 1, 2, 5, 6, 7, 10].into_iter().map(|i| (false, i)));
+    for (eca, at) in cases {
+        for bad_value in [i32::MIN, 128, -129] {
+            let mut inner = fill(6);
+            let mut bad = vec![0u8; blob::blob_len(&TINY)];
+            blob::write_blob(
+                &TINY,
+                |spec, bytes| {
+                    inner(spec, bytes)?;
+                    let op = TINY.layer(usize::from(spec.layer)).op;
+                    let index = match (spec.role, op) {
+                        (Role::Params, Op::Eca { .. }) if eca => at,
+                        (Role::Params, Op::Scse { .. }) if !eca => spec.count as usize - blob::SCSE_SCALARS + at,
+                        _ => return Ok(()),
+                    };
+                    bytes[4 * index..4 * index + 4].copy_from_slice(&bad_value.to_le_bytes());
+                    Ok(())
+                },
+                &mut bad,
+            )
+            .unwrap();
+            assert_ne!(bad, write(&TINY, 6), "{eca} {at}: nothing changed");
+            assert_eq!(
+                validate(&TINY, &bad),
+                Err(ModelError::Parameter),
+                "{} scalar {at} = {bad_value}",
+                if eca { "ECA" } else { "scSE" }
+            );
+        }
+    }
+}
+
 #[test]
 fn unaligned_blob_and_small_arena_are_refused() {
     let bytes = write(&TINY, 6);

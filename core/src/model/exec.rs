@@ -179,6 +179,13 @@ fn scalar(p: &[i32], i: usize) -> Result<i32, ModelError> {
     p.get(i).copied().ok_or(ModelError::Parameter)
 }
 
+/// Scalar `i` of `p` as a zero point: an int8 value, so that its negation
+/// (a kernel's input offset) cannot overflow; anything else in the blob is
+/// a bad parameter.
+fn zero_point(p: &[i32], i: usize) -> Result<i32, ModelError> {
+    scalar(p, i).and_then(|z| if i8::try_from(z).is_ok() { Ok(z) } else { Err(ModelError::Parameter) })
+}
+
 fn table(t: &[i8]) -> Result<Lut, ModelError> {
     let t: [i8; 256] = t.try_into().map_err(|_| ModelError::Parameter)?;
     Ok(Lut::from_table(t))
@@ -494,11 +501,11 @@ impl<'a> ValidatedModel<'a> {
                     filter,
                     bias: Some(scalar(params, 0)?),
                     conv_requant: requant(scalar(params, 1)?, scalar(params, 2)?)?,
-                    conv_output_offset: scalar(params, 3)?,
+                    conv_output_offset: zero_point(params, 3)?,
                     gate: &gate,
                     scale: MulParams {
                         input1_offset: -zp(x_id),
-                        input2_offset: -scalar(params, 6)?,
+                        input2_offset: -zero_point(params, 6)?,
                         output: requant(scalar(params, 4)?, scalar(params, 5)?)?,
                         output_offset: zp(y_id),
                         activation: Activation::NONE,
@@ -562,6 +569,7 @@ impl<'a> ValidatedModel<'a> {
                 let spatial = dense(split(&mut w, c)?, 1, c, &mut p)?;
                 let v = split(&mut p, SCSE_SCALARS)?;
                 let at = |i: usize| scalar(v, i);
+                let zp_at = |i: usize| zero_point(v, i);
                 let rq = |i: usize| -> Result<Requant, ModelError> { requant(at(i)?, at(i + 1)?) };
                 let channel_gate = table(tables.get(..256).ok_or(ModelError::Parameter)?)?;
                 let spatial_gate = table(tables.get(256..).ok_or(ModelError::Parameter)?)?;
@@ -571,7 +579,7 @@ impl<'a> ValidatedModel<'a> {
                     output_offset,
                     activation: Activation::NONE,
                 };
-                let (zp_x, zp_squeezed) = (zp(x_id), at(0)?);
+                let (zp_x, zp_squeezed) = (zp(x_id), zp_at(0)?);
                 let p = ScseParams {
                     squeeze,
                     squeeze_params: FullyConnectedParams {
@@ -579,34 +587,34 @@ impl<'a> ValidatedModel<'a> {
                         ..plain(-zp_x, zp_squeezed)
                     },
                     excite,
-                    excite_params: plain(-zp_squeezed, at(1)?),
+                    excite_params: plain(-zp_squeezed, zp_at(1)?),
                     channel_gate: &channel_gate,
                     channel_scale: MulParams {
                         input1_offset: -zp_x,
-                        input2_offset: -at(2)?,
+                        input2_offset: -zp_at(2)?,
                         output: rq(3)?,
-                        output_offset: at(5)?,
+                        output_offset: zp_at(5)?,
                         activation: Activation::NONE,
                     },
                     spatial,
                     spatial_params: ConvParams {
                         geometry: Geometry::UNIT,
                         input_offset: -zp_x,
-                        output_offset: at(6)?,
+                        output_offset: zp_at(6)?,
                         activation: Activation::NONE,
                     },
                     spatial_gate: &spatial_gate,
                     spatial_scale: MulParams {
                         input1_offset: -zp_x,
-                        input2_offset: -at(7)?,
+                        input2_offset: -zp_at(7)?,
                         output: rq(8)?,
-                        output_offset: at(10)?,
+                        output_offset: zp_at(10)?,
                         activation: Activation::NONE,
                     },
                     combine: AddParams {
-                        input1_offset: -at(5)?,
+                        input1_offset: -zp_at(5)?,
                         input1: rq(11)?,
-                        input2_offset: -at(10)?,
+                        input2_offset: -zp_at(10)?,
                         input2: rq(13)?,
                         left_shift: u32::try_from(at(15)?).map_err(|_| ModelError::Parameter)?,
                         output: rq(16)?,
