@@ -96,9 +96,26 @@ fn aligned(bytes: &[u8]) -> Vec<u128> {
     words
 }
 
-fn write(arch: &Arch, seed: u64) -> Vec<u8> {
-    let mut out = vec![0u8; blob::blob_len(arch)];
-    blob::write_blob(arch, fill(seed), &mut out).expect("write blob");
+/// The test network's blob of [`fill`]`(seed)`.
+fn write(seed: u64) -> Vec<u8> {
+    write_edited(seed, |_, _| {})
+}
+
+/// The test network's blob of [`fill`]`(seed)` with `edit` applied to each
+/// entry's bytes after filling, CRCs computed over the edited bytes.
+fn write_edited(seed: u64, mut edit: impl FnMut(&EntrySpec, &mut [u8])) -> Vec<u8> {
+    let mut inner = fill(seed);
+    let mut out = vec![0u8; blob::blob_len(&TINY)];
+    blob::write_blob(
+        &TINY,
+        |spec, bytes| {
+            inner(spec, bytes)?;
+            edit(spec, bytes);
+            Ok(())
+        },
+        &mut out,
+    )
+    .expect("write blob");
     out
 }
 
@@ -115,17 +132,17 @@ fn validate(arch: &Arch, bytes: &[u8]) -> Result<Vec<i8>, ModelError> {
 
 #[test]
 fn written_blob_validates_and_runs_deterministically() {
-    let bytes = write(&TINY, 1);
+    let bytes = write(1);
     let first = validate(&TINY, &bytes).expect("valid blob");
     assert_eq!(first.len(), 5);
     assert_eq!(validate(&TINY, &bytes).unwrap(), first);
-    let other = validate(&TINY, &write(&TINY, 2)).unwrap();
+    let other = validate(&TINY, &write(2)).unwrap();
     assert_ne!(first, other, "different weights, same output: the executor ignores its parameters");
 }
 
 #[test]
 fn every_truncation_extension_and_bit_flip_is_refused() {
-    let bytes = write(&TINY, 3);
+    let bytes = write(3);
     assert!(validate(&TINY, &bytes).is_ok());
     for len in 0..bytes.len() {
         assert!(validate(&TINY, &bytes[..len]).is_err(), "truncated to {len} bytes was accepted");
@@ -157,26 +174,17 @@ fn blob_for_another_description_is_refused() {
     let x = b.input();
     let c = b.conv(x, 3, 1, 1, 1, Fused::None, false);
     b.output(c);
-    assert_eq!(validate(&b, &write(&TINY, 4)), Err(ModelError::ArchHash));
+    assert_eq!(validate(&b, &write(4)), Err(ModelError::ArchHash));
 }
 
 #[test]
 fn out_of_range_parameters_are_refused_even_with_good_crcs() {
     // A shift of 40 written by a buggy exporter: CRCs are right, the value is not.
-    let mut inner = fill(5);
-    let mut bad = vec![0u8; blob::blob_len(&TINY)];
-    blob::write_blob(
-        &TINY,
-        |spec, bytes| {
-            inner(spec, bytes)?;
-            if spec.role == Role::Shift {
-                bytes[..4].copy_from_slice(&40i32.to_le_bytes());
-            }
-            Ok(())
-        },
-        &mut bad,
-    )
-    .unwrap();
+    let bad = write_edited(5, |spec, bytes| {
+        if spec.role == Role::Shift {
+            bytes[..4].copy_from_slice(&40i32.to_le_bytes());
+        }
+    });
     assert_eq!(validate(&TINY, &bad), Err(ModelError::Parameter));
 }
 
@@ -189,25 +197,16 @@ fn operator_zero_points_outside_int8_are_refused() {
     let cases = cases.chain([0, 1, 2, 5, 6, 7, 10].into_iter().map(|i| (false, i)));
     for (eca, at) in cases {
         for bad_value in [i32::MIN, 128, -129] {
-            let mut inner = fill(6);
-            let mut bad = vec![0u8; blob::blob_len(&TINY)];
-            blob::write_blob(
-                &TINY,
-                |spec, bytes| {
-                    inner(spec, bytes)?;
-                    let op = TINY.layer(usize::from(spec.layer)).op;
-                    let index = match (spec.role, op) {
-                        (Role::Params, Op::Eca { .. }) if eca => at,
-                        (Role::Params, Op::Scse { .. }) if !eca => spec.count as usize - blob::SCSE_SCALARS + at,
-                        _ => return Ok(()),
-                    };
-                    bytes[4 * index..4 * index + 4].copy_from_slice(&bad_value.to_le_bytes());
-                    Ok(())
-                },
-                &mut bad,
-            )
-            .unwrap();
-            assert_ne!(bad, write(&TINY, 6), "{eca} {at}: nothing changed");
+            let bad = write_edited(6, |spec, bytes| {
+                let op = TINY.layer(usize::from(spec.layer)).op;
+                let index = match (spec.role, op) {
+                    (Role::Params, Op::Eca { .. }) if eca => at,
+                    (Role::Params, Op::Scse { .. }) if !eca => spec.count as usize - blob::SCSE_SCALARS + at,
+                    _ => return,
+                };
+                bytes[4 * index..4 * index + 4].copy_from_slice(&bad_value.to_le_bytes());
+            });
+            assert_ne!(bad, write(6), "{eca} {at}: nothing changed");
             assert_eq!(
                 validate(&TINY, &bad),
                 Err(ModelError::Parameter),
@@ -220,7 +219,7 @@ fn operator_zero_points_outside_int8_are_refused() {
 
 #[test]
 fn unaligned_blob_and_small_arena_are_refused() {
-    let bytes = write(&TINY, 6);
+    let bytes = write(6);
     let words = aligned(&[&[0u8][..], &bytes].concat());
     let shifted = &bytemuck::cast_slice::<u128, u8>(&words)[1..=bytes.len()];
     let mut arena = vec![0i8; Plan::new(&TINY).arena_len()];
@@ -233,7 +232,7 @@ fn unaligned_blob_and_small_arena_are_refused() {
 
 #[test]
 fn in_flight_integrity_check_sees_every_bit_flip() {
-    let bytes = write(&TINY, 5);
+    let bytes = write(5);
     let words = aligned(&bytes);
     let blob = &bytemuck::cast_slice::<u128, u8>(&words)[..bytes.len()];
     let mut arena = vec![0i8; Plan::new(&TINY).arena_len()];
@@ -277,25 +276,16 @@ fn pool_or_resize_with_its_own_quantisation_is_refused() {
             .expect("test-net has the operator");
         let t = usize::from(layer.output);
         for role in [Role::Scales, Role::ZeroPoints] {
-            let mut inner = fill(7);
-            let mut bad = vec![0u8; blob::blob_len(&TINY)];
-            blob::write_blob(
-                &TINY,
-                |spec, bytes| {
-                    inner(spec, bytes)?;
-                    if spec.role == role {
-                        let v = &mut bytes[4 * t..4 * t + 4];
-                        let changed = match role {
-                            Role::Scales => (f32::from_le_bytes(v.try_into().unwrap()) * 1.5).to_le_bytes(),
-                            _ => (i32::from_le_bytes(v.try_into().unwrap()) + 1).to_le_bytes(),
-                        };
-                        v.copy_from_slice(&changed);
-                    }
-                    Ok(())
-                },
-                &mut bad,
-            )
-            .unwrap();
+            let bad = write_edited(7, |spec, bytes| {
+                if spec.role == role {
+                    let v = &mut bytes[4 * t..4 * t + 4];
+                    let changed = match role {
+                        Role::Scales => (f32::from_le_bytes(v.try_into().unwrap()) * 1.5).to_le_bytes(),
+                        _ => (i32::from_le_bytes(v.try_into().unwrap()) + 1).to_le_bytes(),
+                    };
+                    v.copy_from_slice(&changed);
+                }
+            });
             assert_eq!(validate(&TINY, &bad), Err(ModelError::Parameter), "{:?} with another {role:?}", layer.op);
         }
     }
@@ -303,7 +293,7 @@ fn pool_or_resize_with_its_own_quantisation_is_refused() {
 
 #[test]
 fn arch_hash_reads_the_checked_header_only() {
-    let bytes = write(&TINY, 4);
+    let bytes = write(4);
     assert_eq!(blob::arch_hash(&bytes), Ok(TINY.hash()));
     assert_eq!(blob::parse_header(&bytes).map(|h| h.arch_hash), Ok(TINY.hash()));
     // A flipped payload byte: the header still names the description, the
