@@ -23,17 +23,23 @@
 //!   adaptive stopping, then EPnP and refinement on the best consensus set.
 //!   Sampling is seeded (PCG), so a run is reproducible on every target.
 //!
-//! All arithmetic is `f64` on [`nalgebra`]'s fixed-size matrices: no heap,
-//! every loop bounded by the input length or a configured count. Inputs are
-//! validated once at the entry points; degenerate geometry is an error
-//! value, never a panic.
+//! The arithmetic is on [`nalgebra`]'s fixed-size matrices: no heap, every
+//! loop bounded by the input length or a configured count (the
+//! eigensolvers' too). RANSAC's hypotheses (a minimal EPnP each) and their
+//! inlier counts are `f32`, which the Cortex-M7's FPU runs in hardware; the
+//! final EPnP on the consensus set, the refinement and the reported
+//! residuals are `f64`, so the pose is as accurate as an all-`f64` solve.
+//! Inputs are validated once at the entry points; degenerate geometry, and
+//! an `f32` hypothesis that overflows, are error values, never a panic.
 
 // Every index below is into a fixed-size array or nalgebra matrix (3, 4, 6
 // or 12 long) and comes from a constant range over that length, never from
 // input; input-sized data is only ever iterated.
 #![allow(clippy::indexing_slicing)]
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Vector3, Vector6};
+use core::cmp::Ordering;
+
+use nalgebra::{ComplexField, Matrix3, Matrix6, RealField, SMatrix, SVector, SymmetricEigen, Vector3, Vector6};
 use rand_core::{Rng, SeedableRng};
 
 use crate::pose::{Camera, RigidPose};
@@ -92,31 +98,93 @@ pub const MIN_POINTS: usize = 5;
 /// The largest RANSAC sample.
 pub const MAX_SAMPLE: usize = 8;
 
-type Vec12 = SVector<f64, 12>;
-type Mat12 = SMatrix<f64, 12, 12>;
+type Vec12<T> = SVector<T, 12>;
+type Mat12<T> = SMatrix<T, 12, 12>;
 
-/// A camera in `f64`.
-#[derive(Clone, Copy)]
-struct Intrinsics {
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
+/// The two precisions the solver runs in: `f32` for RANSAC's hypotheses,
+/// `f64` for the final solve and the refinement.
+trait Real: RealField + Copy {
+    /// A `β` Gauss–Newton step shorter than this ends it.
+    const TINY_STEP: Self;
+    fn of(v: f64) -> Self;
+    fn of_f32(v: f32) -> Self;
+    fn to_f64(self) -> f64;
+    fn total_order(&self, other: &Self) -> Ordering;
 }
 
-impl Intrinsics {
+impl Real for f32 {
+    const TINY_STEP: Self = 1e-6;
+    fn of(v: f64) -> Self {
+        v as f32
+    }
+    fn of_f32(v: f32) -> Self {
+        v
+    }
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+    fn total_order(&self, other: &Self) -> Ordering {
+        self.total_cmp(other)
+    }
+}
+
+impl Real for f64 {
+    const TINY_STEP: Self = 1e-12;
+    fn of(v: f64) -> Self {
+        v
+    }
+    fn of_f32(v: f32) -> Self {
+        f64::from(v)
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+    fn total_order(&self, other: &Self) -> Ordering {
+        self.total_cmp(other)
+    }
+}
+
+/// Most implicit-QR steps of one symmetric eigendecomposition (12×12 or
+/// 3×3 here): a bound only on a matrix that would never converge.
+const MAX_EIGEN_STEPS: usize = 1_000;
+
+/// The symmetric eigendecomposition of `m`, `None` where an entry is not
+/// finite or the steps run out (nalgebra's `new` loops unbounded and
+/// unwraps).
+fn eigen<const N: usize, T: Real>(m: SMatrix<T, N, N>) -> Option<SymmetricEigen<T, nalgebra::Const<N>>>
+where
+    nalgebra::Const<N>: nalgebra::DimSub<nalgebra::U1>,
+    nalgebra::DefaultAllocator:
+        nalgebra::allocator::Allocator<<nalgebra::Const<N> as nalgebra::DimSub<nalgebra::U1>>::Output>,
+{
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    SymmetricEigen::try_new(m, T::default_epsilon(), MAX_EIGEN_STEPS)
+}
+
+/// A camera in the solver's precision.
+#[derive(Clone, Copy)]
+struct Intrinsics<T> {
+    fx: T,
+    fy: T,
+    cx: T,
+    cy: T,
+}
+
+impl<T: Real> Intrinsics<T> {
     fn new(c: &Camera) -> Result<Self, PnpError> {
         let k = [c.fx, c.fy, c.cx, c.cy];
         if !k.iter().all(|v| v.is_finite()) || c.fx <= 0.0 || c.fy <= 0.0 {
             return Err(PnpError::NonFinite);
         }
-        Ok(Self { fx: f64::from(c.fx), fy: f64::from(c.fy), cx: f64::from(c.cx), cy: f64::from(c.cy) })
+        Ok(Self { fx: T::of_f32(c.fx), fy: T::of_f32(c.fy), cx: T::of_f32(c.cx), cy: T::of_f32(c.cy) })
     }
 
     /// Squared pixel distance between the projection of camera-frame `x`
     /// and `pixel`; `None` behind the camera.
-    fn squared_error(&self, x: &Vector3<f64>, pixel: [f64; 2]) -> Option<f64> {
-        if x.z <= 1e-9 {
+    fn squared_error(&self, x: &Vector3<T>, pixel: [T; 2]) -> Option<T> {
+        if x.z <= T::of(1e-9) {
             return None;
         }
         let du = self.fx * x.x / x.z + self.cx - pixel[0];
@@ -125,16 +193,16 @@ impl Intrinsics {
     }
 }
 
-/// A correspondence in `f64`.
+/// A correspondence in the solver's precision.
 #[derive(Clone, Copy)]
-struct Point {
-    object: Vector3<f64>,
-    pixel: [f64; 2],
+struct Point<T> {
+    object: Vector3<T>,
+    pixel: [T; 2],
 }
 
-fn point(c: &Correspondence) -> Point {
-    let [x, y, z] = c.object.map(f64::from);
-    Point { object: Vector3::new(x, y, z), pixel: c.pixel.map(f64::from) }
+fn point<T: Real>(c: &Correspondence) -> Point<T> {
+    let [x, y, z] = c.object.map(T::of_f32);
+    Point { object: Vector3::new(x, y, z), pixel: c.pixel.map(T::of_f32) }
 }
 
 fn check(points: &[Correspondence]) -> Result<(), PnpError> {
@@ -145,18 +213,33 @@ fn check(points: &[Correspondence]) -> Result<(), PnpError> {
     if finite { Ok(()) } else { Err(PnpError::NonFinite) }
 }
 
-/// A pose in `f64`.
+/// A pose in the solver's precision.
 #[derive(Clone, Copy)]
-struct Transform {
-    r: Matrix3<f64>,
-    t: Vector3<f64>,
+struct Transform<T> {
+    r: Matrix3<T>,
+    t: Vector3<T>,
 }
 
-impl Transform {
-    fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
+impl<T: Real> Transform<T> {
+    fn apply(&self, p: &Vector3<T>) -> Vector3<T> {
         self.r * p + self.t
     }
 
+    /// Sum of squared pixel errors and the number of points in front of
+    /// the camera.
+    fn cost<I: Iterator<Item = Point<T>>>(&self, k: &Intrinsics<T>, points: I) -> (T, usize) {
+        points.fold((T::zero(), 0), |(sum, n), p| match k.squared_error(&self.apply(&p.object), p.pixel) {
+            Some(e) => (sum + e, n + 1),
+            None => (sum, n),
+        })
+    }
+
+    fn to_f64(self) -> Transform<f64> {
+        Transform { r: self.r.map(T::to_f64), t: self.t.map(T::to_f64) }
+    }
+}
+
+impl Transform<f64> {
     /// The pose in `f32`; [`PnpError::Degenerate`] if it does not fit
     /// (a far-off solve overflows `f32` where `f64` held it).
     fn to_pose(self) -> Result<RigidPose, PnpError> {
@@ -174,51 +257,44 @@ impl Transform {
         let [x, y, z] = p.translation.map(f64::from);
         Self { r: Matrix3::new(a, b, c, d, e, f, g, h, i), t: Vector3::new(x, y, z) }
     }
-
-    /// Sum of squared pixel errors and the number of points in front of
-    /// the camera.
-    fn cost<I: Iterator<Item = Point>>(&self, k: &Intrinsics, points: I) -> (f64, usize) {
-        points.fold((0.0, 0), |(sum, n), p| match k.squared_error(&self.apply(&p.object), p.pixel) {
-            Some(e) => (sum + e, n + 1),
-            None => (sum, n),
-        })
-    }
 }
 
 /// The control points of a point set and each point's barycentric
 /// coordinates in them.
-struct ControlPoints {
+struct ControlPoints<T> {
     /// Centroid, then the principal axes scaled to the spread.
-    c: [Vector3<f64>; 4],
+    c: [Vector3<T>; 4],
     /// Unit axes and their scales (the barycentric solve).
-    axes: [Vector3<f64>; 3],
-    scales: [f64; 3],
+    axes: [Vector3<T>; 3],
+    scales: [T; 3],
     /// Three control points (the points lie on a plane) or four.
     planar: bool,
 }
 
-impl ControlPoints {
-    fn new<I: Iterator<Item = Point> + Clone>(points: I) -> Result<Self, PnpError> {
+impl<T: Real> ControlPoints<T> {
+    fn new<I: Iterator<Item = Point<T>> + Clone>(points: I) -> Result<Self, PnpError> {
         let (sum, n) = points.clone().fold((Vector3::zeros(), 0usize), |(s, n), p| (s + p.object, n + 1));
         if n < MIN_POINTS {
             return Err(PnpError::TooFewPoints);
         }
-        let centroid = sum / n as f64;
-        let cov = points.fold(Matrix3::zeros(), |a: Matrix3<f64>, p| {
+        let count = T::of(n as f64);
+        let centroid = sum / count;
+        let cov = points.fold(Matrix3::zeros(), |a: Matrix3<T>, p| {
             let d = p.object - centroid;
             a + d * d.transpose()
         });
-        let eig = SymmetricEigen::new(cov / n as f64);
+        // Not finite only where f32 overflows on huge coordinates.
+        let eig = eigen(cov / count).ok_or(PnpError::Degenerate)?;
         // Axes by decreasing spread.
         let mut order = [0usize, 1, 2];
-        order.sort_unstable_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-        let spread = order.map(|i| libm::sqrt(eig.eigenvalues[i].max(0.0)));
+        order.sort_unstable_by(|&a, &b| eig.eigenvalues[b].total_order(&eig.eigenvalues[a]));
+        let spread = order.map(|i| eig.eigenvalues[i].max(T::zero()).sqrt());
         let axes = order.map(|i| eig.eigenvectors.column(i).into_owned());
         // Equal points or a line: no pose. A plane: three control points.
-        if spread[0] <= 0.0 || spread[1] <= 1e-6 * spread[0] {
+        if spread[0] <= T::zero() || spread[1] <= T::of(1e-6) * spread[0] {
             return Err(PnpError::Degenerate);
         }
-        let planar = spread[2] <= 1e-4 * spread[0];
+        let planar = spread[2] <= T::of(1e-4) * spread[0];
         let scales = [spread[0], spread[1], if planar { spread[0] } else { spread[2] }];
         let c =
             [centroid, centroid + axes[0] * scales[0], centroid + axes[1] * scales[1], centroid + axes[2] * scales[2]];
@@ -226,11 +302,11 @@ impl ControlPoints {
     }
 
     /// Barycentric coordinates of `p` (the fourth is 0 when planar).
-    fn alphas(&self, p: &Vector3<f64>) -> [f64; 4] {
+    fn alphas(&self, p: &Vector3<T>) -> [T; 4] {
         let d = p - self.c[0];
         let a = [0, 1, 2].map(|k| self.axes[k].dot(&d) / self.scales[k]);
-        let a3 = if self.planar { 0.0 } else { a[2] };
-        [1.0 - a[0] - a[1] - a3, a[0], a[1], a3]
+        let a3 = if self.planar { T::zero() } else { a[2] };
+        [T::one() - a[0] - a[1] - a3, a[0], a[1], a3]
     }
 
     /// The control-point pairs whose distances constrain the solution.
@@ -239,32 +315,32 @@ impl ControlPoints {
     }
 }
 
-fn segment(v: &Vec12, j: usize) -> Vector3<f64> {
+fn segment<T: Real>(v: &Vec12<T>, j: usize) -> Vector3<T> {
     Vector3::new(v[3 * j], v[3 * j + 1], v[3 * j + 2])
 }
 
 /// Gauss–Newton on the null-space coefficients `β` (N ≤ 3) so that the
 /// camera-frame control points keep the object's pairwise distances.
-fn refine_betas(cp: &ControlPoints, null: &[Vec12; 3], n: usize, beta: &mut [f64; 3]) {
+fn refine_betas<T: Real>(cp: &ControlPoints<T>, null: &[Vec12<T>; 3], n: usize, beta: &mut [T; 3]) {
     for _ in 0..10 {
-        let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+        let (mut jtj, mut jtr) = (Matrix3::<T>::zeros(), Vector3::<T>::zeros());
         for &(a, b) in cp.pairs() {
-            let dv: [Vector3<f64>; 3] = [0, 1, 2].map(|k| segment(&null[k], a) - segment(&null[k], b));
-            let sum: Vector3<f64> = (0..n).fold(Vector3::zeros(), |s, k| s + dv[k] * beta[k]);
+            let dv: [Vector3<T>; 3] = [0, 1, 2].map(|k| segment(&null[k], a) - segment(&null[k], b));
+            let sum: Vector3<T> = (0..n).fold(Vector3::zeros(), |s, k| s + dv[k] * beta[k]);
             let rho = (cp.c[a] - cp.c[b]).norm_squared();
             let r = sum.norm_squared() - rho;
-            let j = Vector3::from_fn(|k, _| if k < n { 2.0 * sum.dot(&dv[k]) } else { 0.0 });
+            let j = Vector3::from_fn(|k, _| if k < n { T::of(2.0) * sum.dot(&dv[k]) } else { T::zero() });
             jtj += j * j.transpose();
             jtr += j * r;
         }
         for k in n..3 {
-            jtj[(k, k)] = 1.0;
+            jtj[(k, k)] = T::one();
         }
         let Some(step) = jtj.lu().solve(&-jtr) else { return };
         for (b, s) in beta.iter_mut().zip(step.iter()) {
-            *b += s;
+            *b += *s;
         }
-        if step.norm() < 1e-12 {
+        if step.norm() < T::TINY_STEP {
             return;
         }
     }
@@ -272,55 +348,56 @@ fn refine_betas(cp: &ControlPoints, null: &[Vec12; 3], n: usize, beta: &mut [f64
 
 /// Least squares for the products `β_k β_l` of the linearised distance
 /// equations, then `β` from them (the paper's N = 1, 2, 3 cases).
-fn initial_betas(cp: &ControlPoints, null: &[Vec12; 3], n: usize) -> [f64; 3] {
+fn initial_betas<T: Real>(cp: &ControlPoints<T>, null: &[Vec12<T>; 3], n: usize) -> [T; 3] {
     let pairs = cp.pairs();
+    let zero = T::zero();
     if n == 1 {
-        let (mut num, mut den) = (0.0, 0.0);
+        let (mut num, mut den) = (zero, zero);
         for &(a, b) in pairs {
             let dv = (segment(&null[0], a) - segment(&null[0], b)).norm();
             num += dv * (cp.c[a] - cp.c[b]).norm();
             den += dv * dv;
         }
-        return [if den > 0.0 { num / den } else { 0.0 }, 0.0, 0.0];
+        return [if den > zero { num / den } else { zero }, zero, zero];
     }
     // Unknowns: β11, β12, β22 (N = 2) or β11, β12, β13, β22, β23, β33.
     let products: &[(usize, usize)] =
         if n == 2 { &[(0, 0), (0, 1), (1, 1)] } else { &[(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)] };
-    let (mut ltl, mut ltr) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+    let (mut ltl, mut ltr) = (Matrix6::<T>::zeros(), Vector6::<T>::zeros());
     for &(a, b) in pairs {
-        let dv: [Vector3<f64>; 3] = [0, 1, 2].map(|k| segment(&null[k], a) - segment(&null[k], b));
+        let dv: [Vector3<T>; 3] = [0, 1, 2].map(|k| segment(&null[k], a) - segment(&null[k], b));
         let row = Vector6::from_fn(|i, _| match products.get(i) {
             Some(&(k, l)) if k == l => dv[k].norm_squared(),
-            Some(&(k, l)) => 2.0 * dv[k].dot(&dv[l]),
-            None => 0.0,
+            Some(&(k, l)) => T::of(2.0) * dv[k].dot(&dv[l]),
+            None => zero,
         });
         ltl += row * row.transpose();
         ltr += row * (cp.c[a] - cp.c[b]).norm_squared();
     }
     for i in products.len()..6 {
-        ltl[(i, i)] = 1.0;
+        ltl[(i, i)] = T::one();
     }
     // Too few distance equations for the unknowns (three control points,
     // N = 3) leave the solve singular; the caller then skips this N.
-    let Some(x) = ltl.lu().solve(&ltr) else { return [0.0; 3] };
-    let b11 = libm::sqrt(x[0].abs());
-    let sign = |v: f64| if v < 0.0 { -1.0 } else { 1.0 };
+    let Some(x) = ltl.lu().solve(&ltr) else { return [zero; 3] };
+    let root = |v: T| ComplexField::abs(v).sqrt();
+    let sign = |v: T| if v < zero { -T::one() } else { T::one() };
     if n == 2 {
-        [b11, sign(x[1]) * libm::sqrt(x[2].abs()), 0.0]
+        [root(x[0]), sign(x[1]) * root(x[2]), zero]
     } else {
-        [b11, sign(x[1]) * libm::sqrt(x[3].abs()), sign(x[2]) * libm::sqrt(x[5].abs())]
+        [root(x[0]), sign(x[1]) * root(x[3]), sign(x[2]) * root(x[5])]
     }
 }
 
 /// `(R, t)` aligning the object points to their camera-frame positions.
-fn align<I: Iterator<Item = Point> + Clone>(
-    cp: &ControlPoints,
-    camera_cp: &[Vector3<f64>; 4],
+fn align<T: Real, I: Iterator<Item = Point<T>> + Clone>(
+    cp: &ControlPoints<T>,
+    camera_cp: &[Vector3<T>; 4],
     points: I,
-) -> Option<Transform> {
-    let camera_point = |p: &Point| {
+) -> Option<Transform<T>> {
+    let camera_point = |p: &Point<T>| {
         let a = cp.alphas(&p.object);
-        camera_cp.iter().zip(a).fold(Vector3::zeros(), |s: Vector3<f64>, (c, a)| s + c * a)
+        camera_cp.iter().zip(a).fold(Vector3::zeros(), |s: Vector3<T>, (c, a)| s + c * a)
     };
     let (mut so, mut sc, mut n) = (Vector3::zeros(), Vector3::zeros(), 0usize);
     for p in points.clone() {
@@ -328,20 +405,23 @@ fn align<I: Iterator<Item = Point> + Clone>(
         sc += camera_point(&p);
         n += 1;
     }
-    let (mo, mc) = (so / n as f64, sc / n as f64);
-    let k =
-        points.fold(Matrix3::zeros(), |k: Matrix3<f64>, p| k + (camera_point(&p) - mc) * (p.object - mo).transpose());
+    let count = T::of(n as f64);
+    let (mo, mc) = (so / count, sc / count);
+    let k = points.fold(Matrix3::zeros(), |k: Matrix3<T>, p| k + (camera_point(&p) - mc) * (p.object - mo).transpose());
     let r = nearest_rotation(&k).ok()?;
     Some(Transform { r, t: mc - r * mo })
 }
 
-fn epnp_points<I: Iterator<Item = Point> + Clone>(k: &Intrinsics, points: I) -> Result<Transform, PnpError> {
+fn epnp_points<T: Real, I: Iterator<Item = Point<T>> + Clone>(
+    k: &Intrinsics<T>,
+    points: I,
+) -> Result<Transform<T>, PnpError> {
     let cp = ControlPoints::new(points.clone())?;
-    let mut mtm = Mat12::zeros();
+    let mut mtm = Mat12::<T>::zeros();
     for p in points.clone() {
         let (x, y) = ((p.pixel[0] - k.cx) / k.fx, (p.pixel[1] - k.cy) / k.fy);
         let a = cp.alphas(&p.object);
-        let (mut r1, mut r2) = (Vec12::zeros(), Vec12::zeros());
+        let (mut r1, mut r2) = (Vec12::<T>::zeros(), Vec12::<T>::zeros());
         for (j, &aj) in a.iter().enumerate() {
             r1[3 * j] = aj;
             r1[3 * j + 2] = -aj * x;
@@ -353,28 +433,28 @@ fn epnp_points<I: Iterator<Item = Point> + Clone>(k: &Intrinsics, points: I) -> 
     if cp.planar {
         // The unused fourth control point: push its directions out of the
         // null space.
-        let big = mtm.trace().max(1.0);
+        let big = mtm.trace().max(T::one());
         for i in 9..12 {
             mtm[(i, i)] += big;
         }
     }
-    let eig = SymmetricEigen::new(mtm);
+    let eig = eigen(mtm).ok_or(PnpError::Degenerate)?;
     let mut order = [0usize; 12];
     for (i, o) in order.iter_mut().enumerate() {
         *o = i;
     }
-    order.sort_unstable_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let null: [Vec12; 3] = [0, 1, 2].map(|i| eig.eigenvectors.column(order[i]).into_owned());
+    order.sort_unstable_by(|&a, &b| eig.eigenvalues[a].total_order(&eig.eigenvalues[b]));
+    let null: [Vec12<T>; 3] = [0, 1, 2].map(|i| eig.eigenvectors.column(order[i]).into_owned());
     let max_n = if cp.planar { 2 } else { 3 };
     let total = points.clone().count();
-    let mut best: Option<(f64, Transform)> = None;
+    let mut best: Option<(T, Transform<T>)> = None;
     for n in 1..=max_n {
         let mut beta = initial_betas(&cp, &null, n);
         refine_betas(&cp, &null, n, &mut beta);
-        let mut camera_cp: [Vector3<f64>; 4] =
+        let mut camera_cp: [Vector3<T>; 4] =
             [0, 1, 2, 3].map(|j| (0..n).fold(Vector3::zeros(), |s, i| s + segment(&null[i], j) * beta[i]));
         // The null space has no sign: put the points in front.
-        if camera_cp[0].z < 0.0 {
+        if camera_cp[0].z < T::zero() {
             camera_cp = camera_cp.map(|c| -c);
         }
         let Some(t) = align(&cp, &camera_cp, points.clone()) else { continue };
@@ -382,7 +462,7 @@ fn epnp_points<I: Iterator<Item = Point> + Clone>(k: &Intrinsics, points: I) -> 
         if !cost.is_finite() || seen == 0 {
             continue;
         }
-        let cost = cost + 1e12 * (total - seen) as f64;
+        let cost = cost + T::of(1e12) * T::of((total - seen) as f64);
         if best.as_ref().is_none_or(|(c, _)| cost < *c) {
             best = Some((cost, t));
         }
@@ -398,18 +478,18 @@ fn epnp_points<I: Iterator<Item = Point> + Clone>(k: &Intrinsics, points: I) -> 
 /// solution in front of the camera, or one that overflows `f32`).
 pub fn epnp(points: &[Correspondence], camera: &Camera) -> Result<RigidPose, PnpError> {
     check(points)?;
-    let k = Intrinsics::new(camera)?;
+    let k = Intrinsics::<f64>::new(camera)?;
     epnp_points(&k, points.iter().map(point))?.to_pose()
 }
 
 /// Gauss–Newton refinement of a pose over `points`: at most `iterations`
 /// steps, stopping when a step changes the pose by less than 1e-10.
-fn refine_points<I: Iterator<Item = Point> + Clone>(
-    k: &Intrinsics,
+fn refine_points<I: Iterator<Item = Point<f64>> + Clone>(
+    k: &Intrinsics<f64>,
     points: I,
-    start: Transform,
+    start: Transform<f64>,
     iterations: u32,
-) -> Transform {
+) -> Transform<f64> {
     let mut pose = start;
     let mut cost = pose.cost(k, points.clone()).0;
     for _ in 0..iterations {
@@ -475,7 +555,7 @@ pub fn refine(
     iterations: u32,
 ) -> Result<(RigidPose, f32), PnpError> {
     check(points)?;
-    let k = Intrinsics::new(camera)?;
+    let k = Intrinsics::<f64>::new(camera)?;
     if !start.rotation.iter().flatten().chain(&start.translation).all(|v| v.is_finite()) {
         return Err(PnpError::NonFinite);
     }
@@ -540,12 +620,18 @@ fn sample_indices(rng: &mut rand_pcg::Pcg32, n: usize, sample: usize, out: &mut 
 }
 
 /// The correspondences `mask` marks, as solver points.
-fn marked<'a>(points: &'a [Correspondence], mask: &'a [bool]) -> impl Iterator<Item = Point> + Clone + 'a {
+fn marked<'a>(points: &'a [Correspondence], mask: &'a [bool]) -> impl Iterator<Item = Point<f64>> + Clone + 'a {
     points.iter().zip(mask).filter(|(_, m)| **m).map(|(c, _)| point(c))
 }
 
 /// Marks the inliers of `pose` in `mask` and counts them.
-fn mark(k: &Intrinsics, points: &[Correspondence], pose: &Transform, threshold2: f64, mask: &mut [bool]) -> usize {
+fn mark<T: Real>(
+    k: &Intrinsics<T>,
+    points: &[Correspondence],
+    pose: &Transform<T>,
+    threshold2: T,
+    mask: &mut [bool],
+) -> usize {
     let mut count = 0;
     for (c, m) in points.iter().zip(mask.iter_mut()) {
         let p = point(c);
@@ -573,7 +659,8 @@ pub fn ransac(
     inliers: &mut [bool],
 ) -> Result<PnpSolution, PnpError> {
     check(points)?;
-    let k = Intrinsics::new(camera)?;
+    let k = Intrinsics::<f64>::new(camera)?;
+    let k32 = Intrinsics::<f32>::new(camera)?;
     if inliers.len() != points.len() {
         return Err(PnpError::BufferLength);
     }
@@ -587,9 +674,11 @@ pub fn ransac(
         return Err(PnpError::BadConfig);
     }
     let threshold2 = f64::from(config.threshold_px) * f64::from(config.threshold_px);
+    let threshold2_f32 = config.threshold_px * config.threshold_px;
     let n = points.len();
     let mut rng = rand_pcg::Pcg32::seed_from_u64(config.seed);
-    let mut best: Option<(usize, Transform)> = None;
+    // Hypotheses and their inlier counts in f32 (the bulk of the work).
+    let mut best: Option<(usize, Transform<f32>)> = None;
     let mut needed = u64::from(config.iterations);
     let mut tried = 0u32;
     let mut idx = [0usize; MAX_SAMPLE];
@@ -597,8 +686,8 @@ pub fn ransac(
         tried += 1;
         sample_indices(&mut rng, n, config.sample, &mut idx);
         let subset = idx.iter().take(config.sample).filter_map(|&i| points.get(i)).map(point);
-        let Ok(hypothesis) = epnp_points(&k, subset) else { continue };
-        let count = mark(&k, points, &hypothesis, threshold2, inliers);
+        let Ok(hypothesis) = epnp_points(&k32, subset) else { continue };
+        let count = mark(&k32, points, &hypothesis, threshold2_f32, inliers);
         if best.as_ref().is_none_or(|(c, _)| count > *c) {
             best = Some((count, hypothesis));
             // Adaptive stopping: samples needed for `confidence`.
@@ -617,7 +706,8 @@ pub fn ransac(
     let Some((_, hypothesis)) = best.filter(|(c, _)| *c >= MIN_POINTS) else {
         return Err(PnpError::NoConsensus);
     };
-    mark(&k, points, &hypothesis, threshold2, inliers);
+    mark(&k32, points, &hypothesis, threshold2_f32, inliers);
+    let hypothesis = hypothesis.to_f64();
     let consensus = || marked(points, inliers);
     let start = epnp_points(&k, consensus()).unwrap_or(hypothesis);
     // Start from whichever fits the consensus set better.
@@ -754,6 +844,46 @@ mod tests {
         if let Ok((pose, _)) = refine(&pts, &CAMERA, &start, 10) {
             assert!(pose.translation.iter().all(|v| v.is_finite()), "{pose:?}");
         }
+    }
+
+    /// Largest reprojection error (pixels) of `pts` under an `f32` or
+    /// `f64` EPnP on the first `sample` of them, `None` if it found none.
+    fn hypothesis_error<T: Real>(pts: &[Correspondence], sample: usize) -> Option<f64> {
+        let k = Intrinsics::<T>::new(&CAMERA).unwrap();
+        let pose = epnp_points(&k, pts[..sample].iter().map(point::<T>)).ok()?.to_f64();
+        let k64 = Intrinsics::<f64>::new(&CAMERA).unwrap();
+        pts.iter()
+            .map(|c| k64.squared_error(&pose.apply(&point::<f64>(c).object), point::<f64>(c).pixel))
+            .try_fold(0.0f64, |worst, e| Some(worst.max(e?.sqrt())))
+    }
+
+    #[test]
+    fn f32_hypotheses_reproject_within_ransac_thresholds() {
+        // RANSAC's minimal samples (5 to 8 points, a third of them planar)
+        // on exact data. Where the f64 hypothesis is exact, the f32 one
+        // must reproject every point of the object, not only its sample's,
+        // well inside RANSAC's default 2 px (measured: median 0.011 px,
+        // 95th percentile 0.16 px, worst 1.0 px over these 300).
+        let mut rng = rand_pcg::Pcg32::seed_from_u64(11);
+        let mut u = move || rng.next_u32() as f32 / u32::MAX as f32;
+        let mut errors = Vec::new();
+        for case in 0..300u64 {
+            let pose =
+                truth(u() * 6.2 - 3.1, u() * 2.8 - 1.4, u() * 6.2 - 3.1, [u() - 0.5, u() - 0.5, 2.0 + 4.0 * u()]);
+            let pts = project(&cloud(60, case % 3 == 0, case), &pose, |_| [0.0; 2]);
+            let sample = 5 + (case % 4) as usize;
+            let Some(e64) = hypothesis_error::<f64>(&pts, sample) else { continue };
+            if e64 > 0.01 {
+                continue;
+            }
+            let e32 = hypothesis_error::<f32>(&pts, sample);
+            assert!(e32.is_some_and(|e| e < 1.5), "case {case}: f32 {e32:?} px where f64 {e64} px");
+            errors.push(e32.unwrap_or(f64::INFINITY));
+        }
+        assert!(errors.len() >= 250, "only {} of 300 samples exact in f64", errors.len());
+        errors.sort_unstable_by(f64::total_cmp);
+        let at = |q: f64| errors[((errors.len() - 1) as f64 * q) as usize];
+        assert!(at(0.5) < 0.05 && at(0.95) < 0.5, "median {} px, 95th percentile {} px", at(0.5), at(0.95));
     }
 
     #[test]
