@@ -9,9 +9,9 @@ use crate::quant::{self, ChannelParams};
 // The dot products: on the DSP extension where the firmware turns it on,
 // else the portable loops.
 #[cfg(not(all(feature = "arm-dsp", target_arch = "arm")))]
-use super::dot::{dot, dot2};
+use super::dot::{dot, dot2, dot2x2};
 #[cfg(all(feature = "arm-dsp", target_arch = "arm"))]
-use super::dsp::{dot, dot2};
+use super::dsp::{dot, dot2, dot2x2};
 
 /// 2-D convolution: [`reference::conv2d`](crate::kernels::reference::conv2d)'s
 /// signature, checks (its own, so the same error for the same bad input,
@@ -24,9 +24,14 @@ use super::dsp::{dot, dot2};
 /// for all its channels; with a dilation of 1 along the width, the columns
 /// of one filter row are a single run of `columns × channels` bytes both in
 /// the NHWC input and in the OHWI filter, so each filter row is one dot
-/// product. The accumulator is the same integer: every partial sum is
-/// bounded by the depth check ([`quant::check_depth`]), so no grouping of
-/// the products overflows and int32 addition is exact.
+/// product. Two neighbouring output pixels whose windows reach the same
+/// taps (every pair away from the padded edges) are computed together,
+/// their runs `stride × channels` bytes apart in the input, so that each
+/// filter byte is loaded once for both (CMSIS-NN's 2 × 2 blocking: two
+/// output channels by two pixels). The accumulator is the same integer:
+/// every partial sum is bounded by the depth check
+/// ([`quant::check_depth`]), so no grouping of the products overflows and
+/// int32 addition is exact.
 pub fn conv2d(
     input: Tensor<'_>,
     weights: &ConvWeights<'_>,
@@ -45,8 +50,12 @@ pub fn conv2d(
             let rows = ay.forward_taps(oy, is.h);
             // The input row of the first tap row inside the input.
             let top = (oy * ay.stride + rows.start * ay.dilation).saturating_sub(ay.pad);
-            for ox in 0..os.w {
+            let mut ox = 0;
+            while ox < os.w {
                 let cols = ax.forward_taps(ox, is.w);
+                // The next pixel's window reaches the same taps, `stride`
+                // input columns on.
+                let paired = ox + 1 < os.w && ax.forward_taps(ox + 1, is.w) == cols;
                 let (first_col, col_count) = (cols.start, cols.len());
                 let left = (ox * ax.stride + first_col * ax.dilation).saturating_sub(ax.pad);
                 // The window's runs: (input start, filter start, length).
@@ -59,7 +68,14 @@ pub fn conv2d(
                     })
                 };
                 let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
-                output_pixel(out, image, weights, &channels, params, runs)?;
+                if paired {
+                    let next = pixels.next().ok_or(KernelError::LengthMismatch)?;
+                    output_pixel_pair([out, next], image, ax.stride * ic, weights, &channels, params, runs)?;
+                    ox += 2;
+                } else {
+                    output_pixel(out, image, weights, &channels, params, runs)?;
+                    ox += 1;
+                }
             }
         }
     }
@@ -146,6 +162,57 @@ fn output_pixel<R: Iterator<Item = (usize, usize, usize)>>(
                 acc = acc.wrapping_add(dot(run(image, x, len)?, offset, run(filter, w, len)?));
             }
             *slot = finish(acc, bias, requant);
+        }
+    }
+    Ok(())
+}
+
+/// Two output pixels of a dense convolution whose windows' runs are the
+/// same but `step` bytes further on in `image` for the second: as
+/// [`output_pixel`] for each, with two output channels by two pixels per
+/// [`dot2x2`].
+#[inline]
+fn output_pixel_pair<R: Iterator<Item = (usize, usize, usize)>>(
+    [out, out2]: [&mut [i8]; 2],
+    image: &[i8],
+    step: usize,
+    weights: &ConvWeights<'_>,
+    channels: &ChannelParams<'_>,
+    params: &ConvParams,
+    runs: impl Fn() -> R,
+) -> Result<(), KernelError> {
+    let offset = params.input_offset;
+    let finish = |acc: i32, bias: i32, requant| {
+        quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
+    };
+    let mut filters = weights.filter.data().chunks_exact(weights.filter.shape().item_len());
+    let mut params_of = channels.iter();
+    let mut slots = out.iter_mut().zip(out2.iter_mut());
+    while let (Some((a, b)), Some(filter), Some((bias, requant))) = (slots.next(), filters.next(), params_of.next()) {
+        if let (Some((a2, b2)), Some(filter2), Some((bias2, requant2))) =
+            (slots.next(), filters.next(), params_of.next())
+        {
+            let (mut s, mut t, mut u, mut z) = (0i32, 0i32, 0i32, 0i32);
+            for (x, w, len) in runs() {
+                let [ds, dt, du, dz] = dot2x2(
+                    run(image, x, len)?,
+                    run(image, x + step, len)?,
+                    offset,
+                    run(filter, w, len)?,
+                    run(filter2, w, len)?,
+                );
+                (s, t, u, z) = (s.wrapping_add(ds), t.wrapping_add(dt), u.wrapping_add(du), z.wrapping_add(dz));
+            }
+            (*a, *a2) = (finish(s, bias, requant), finish(t, bias2, requant2));
+            (*b, *b2) = (finish(u, bias, requant), finish(z, bias2, requant2));
+        } else {
+            let (mut acc, mut acc2) = (0i32, 0i32);
+            for (x, w, len) in runs() {
+                let f = run(filter, w, len)?;
+                acc = acc.wrapping_add(dot(run(image, x, len)?, offset, f));
+                acc2 = acc2.wrapping_add(dot(run(image, x + step, len)?, offset, f));
+            }
+            (*a, *b) = (finish(acc, bias, requant), finish(acc2, bias, requant));
         }
     }
     Ok(())

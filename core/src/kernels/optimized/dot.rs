@@ -23,3 +23,20 @@ pub(super) fn dot2(a: &[i8], a_offset: i32, b: &[i8], c: &[i8]) -> (i32, i32) {
         (s.wrapping_add(x.wrapping_mul(i32::from(w))), t.wrapping_add(x.wrapping_mul(i32::from(v))))
     })
 }
+
+/// [`dot`] of two input runs `a` and `b` (two output pixels) with two
+/// filters `w` and `v`: `[a·w, a·v, b·w, b·v]`, each filter byte loaded
+/// once for both pixels and each input byte once for both filters.
+#[inline]
+pub(super) fn dot2x2(a: &[i8], b: &[i8], offset: i32, w: &[i8], v: &[i8]) -> [i32; 4] {
+    a.iter().zip(b).zip(w.iter().zip(v)).fold([0i32; 4], |[s, t, u, z], ((&x, &y), (&w, &v))| {
+        let (x, y, w, v) =
+            (i32::from(x).wrapping_add(offset), i32::from(y).wrapping_add(offset), i32::from(w), i32::from(v));
+        [
+            s.wrapping_add(x.wrapping_mul(w)),
+            t.wrapping_add(x.wrapping_mul(v)),
+            u.wrapping_add(y.wrapping_mul(w)),
+            z.wrapping_add(y.wrapping_mul(v)),
+        ]
+    })
+}

@@ -8,7 +8,7 @@
 //! The firmware of a DSP-capable core turns this on with the `arm-dsp`
 //! feature (rustc gives no stable `target_feature` for it), and
 //! [`conv2d`](super::conv2d) and [`transpose_conv2d`](super::transpose_conv2d)
-//! then run [`dot`] and [`dot2`] from here. Built for any other target,
+//! then run [`dot`], [`dot2`] and [`dot2x2`] from here. Built for any other target,
 //! the four instructions are their definitions in the Arm Architecture
 //! Reference Manual written in Rust, so the host's property tests (below)
 //! run the same lane arithmetic the board does; the QEMU runs, bit-exact
@@ -70,6 +70,35 @@ pub fn dot2(a: &[i8], a_offset: i32, b: &[i8], c: &[i8]) -> (i32, i32) {
     }
     let (s2, t2) = super::dot::dot2(ar, a_offset, br, cr);
     (s.wrapping_add(s2), t.wrapping_add(t2))
+}
+
+/// The portable loop's `dot2x2` on the DSP extension: two output pixels'
+/// input runs `a` and `b` against two filters `w` and `v`, each filter
+/// word extended once for both pixels and each input word once for both
+/// filters (eight `smlad`, 16 MACs, per four bytes).
+#[inline]
+#[must_use]
+pub fn dot2x2(a: &[i8], b: &[i8], a_offset: i32, w: &[i8], v: &[i8]) -> [i32; 4] {
+    let n = a.len().min(b.len()).min(w.len()).min(v.len());
+    let [a, b, w, v] = [a, b, w, v].map(|x| x.get(..n).unwrap_or_default());
+    let offset = lanes_of(a_offset);
+    let ((aw, ar), (bw, br), (ww, wr), (vw, vr)) =
+        (a.as_chunks::<4>(), b.as_chunks::<4>(), w.as_chunks::<4>(), v.as_chunks::<4>());
+    let (mut s, mut t, mut u, mut z) = (0i32, 0i32, 0i32, 0i32);
+    for ((x, y), (f, g)) in aw.iter().zip(bw).zip(ww.iter().zip(vw)) {
+        let (f, g) = (word(f), word(g));
+        let (fe, fo, ge, go) = (sxtb16(f), sxtb16_ror8(f), sxtb16(g), sxtb16_ror8(g));
+        let x = word(x);
+        let (xe, xo) = (sxtab16(offset, x), sxtab16_ror8(offset, x));
+        s = smlad(xo, fo, smlad(xe, fe, s));
+        t = smlad(xo, go, smlad(xe, ge, t));
+        let y = word(y);
+        let (ye, yo) = (sxtab16(offset, y), sxtab16_ror8(offset, y));
+        u = smlad(yo, fo, smlad(ye, fe, u));
+        z = smlad(yo, go, smlad(ye, ge, z));
+    }
+    let [s2, t2, u2, z2] = super::dot::dot2x2(ar, br, a_offset, wr, vr);
+    [s.wrapping_add(s2), t.wrapping_add(t2), u.wrapping_add(u2), z.wrapping_add(z2)]
 }
 
 /// Four bytes as one little-endian word (one `ldr`; the M7 loads unaligned
@@ -237,6 +266,21 @@ mod tests {
             let n = a.len().min(b.len()).min(c.len());
             let (a, b, c) = (&a[..n], &b[..n], &c[..n]);
             prop_assert_eq!(super::dot2(a, offset, b, c), super::super::dot::dot2(a, offset, b, c));
+        }
+
+        /// The two-pixel, two-filter products equal the portable ones, and
+        /// each equals the single dot product it stands for.
+        #[test]
+        fn packed_two_by_two_equals_portable(
+            runs in proptest::collection::vec(proptest::collection::vec(any::<i8>(), 0..40), 4),
+            offset in -127i32..=128,
+        ) {
+            let (a, b, w, v) = (&runs[0], &runs[1], &runs[2], &runs[3]);
+            let packed = super::dot2x2(a, b, offset, w, v);
+            prop_assert_eq!(packed, super::super::dot::dot2x2(a, b, offset, w, v));
+            let n = a.len().min(b.len()).min(w.len()).min(v.len());
+            let single = |x: &[i8], f: &[i8]| super::super::dot::dot(&x[..n], offset, &f[..n]);
+            prop_assert_eq!(packed, [single(a, w), single(a, v), single(b, w), single(b, v)]);
         }
     }
 }
