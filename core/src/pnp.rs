@@ -25,10 +25,12 @@
 //!
 //! The arithmetic is on [`nalgebra`]'s fixed-size matrices: no heap, every
 //! loop bounded by the input length or a configured count (the
-//! eigensolvers' too). RANSAC's hypotheses (a minimal EPnP each) and their
-//! inlier counts are `f32`, which the Cortex-M7's FPU runs in hardware; the
-//! final EPnP on the consensus set, the refinement and the reported
-//! residuals are `f64`, so the pose is as accurate as an all-`f64` solve.
+//! eigensolvers' too). RANSAC's hypotheses (a minimal EPnP each), their
+//! inlier counts and all but the last of its refinement steps are `f32`,
+//! which the Cortex-M7's FPU runs in hardware; the final EPnP on the
+//! consensus set, the last refinement step and the reported residuals are
+//! `f64`, so the pose is as accurate as an all-`f64` solve. [`epnp`] and
+//! [`refine`] are `f64` throughout.
 //! Inputs are validated once at the entry points; degenerate geometry, and
 //! an `f32` hypothesis that overflows, are error values, never a panic.
 
@@ -106,6 +108,8 @@ type Mat12<T> = SMatrix<T, 12, 12>;
 trait Real: RealField + Copy {
     /// A `β` Gauss–Newton step shorter than this ends it.
     const TINY_STEP: Self;
+    /// A pose refinement step shorter than this ends it.
+    const TINY_POSE_STEP: Self;
     fn of(v: f64) -> Self;
     fn of_f32(v: f32) -> Self;
     fn to_f64(self) -> f64;
@@ -114,6 +118,7 @@ trait Real: RealField + Copy {
 
 impl Real for f32 {
     const TINY_STEP: Self = 1e-6;
+    const TINY_POSE_STEP: Self = 1e-6;
     fn of(v: f64) -> Self {
         v as f32
     }
@@ -130,6 +135,7 @@ impl Real for f32 {
 
 impl Real for f64 {
     const TINY_STEP: Self = 1e-12;
+    const TINY_POSE_STEP: Self = 1e-10;
     fn of(v: f64) -> Self {
         v
     }
@@ -234,8 +240,9 @@ impl<T: Real> Transform<T> {
         })
     }
 
-    fn to_f64(self) -> Transform<f64> {
-        Transform { r: self.r.map(T::to_f64), t: self.t.map(T::to_f64) }
+    fn cast<U: Real>(self) -> Transform<U> {
+        let to = |v: T| U::of(v.to_f64());
+        Transform { r: self.r.map(to), t: self.t.map(to) }
     }
 }
 
@@ -483,30 +490,32 @@ pub fn epnp(points: &[Correspondence], camera: &Camera) -> Result<RigidPose, Pnp
 }
 
 /// Gauss–Newton refinement of a pose over `points`: at most `iterations`
-/// steps, stopping when a step changes the pose by less than 1e-10.
-fn refine_points<I: Iterator<Item = Point<f64>> + Clone>(
-    k: &Intrinsics<f64>,
+/// steps, stopping when a step changes the pose by less than
+/// [`Real::TINY_POSE_STEP`].
+fn refine_points<T: Real, I: Iterator<Item = Point<T>> + Clone>(
+    k: &Intrinsics<T>,
     points: I,
-    start: Transform<f64>,
+    start: Transform<T>,
     iterations: u32,
-) -> Transform<f64> {
+) -> Transform<T> {
     let mut pose = start;
     let mut cost = pose.cost(k, points.clone()).0;
+    let zero = T::zero();
     for _ in 0..iterations {
-        let (mut jtj, mut jtr) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+        let (mut jtj, mut jtr) = (Matrix6::<T>::zeros(), Vector6::<T>::zeros());
         for p in points.clone() {
             let x = pose.apply(&p.object);
-            if x.z <= 1e-9 {
+            if x.z <= T::of(1e-9) {
                 continue;
             }
-            let (iz, iz2) = (1.0 / x.z, 1.0 / (x.z * x.z));
+            let (iz, iz2) = (T::one() / x.z, T::one() / (x.z * x.z));
             let ru = k.fx * x.x * iz + k.cx - p.pixel[0];
             let rv = k.fy * x.y * iz + k.cy - p.pixel[1];
             // d(u, v)/dX, and dX/d(ω, τ) = [−[X]×, I].
-            let du = Vector3::new(k.fx * iz, 0.0, -k.fx * x.x * iz2);
-            let dv = Vector3::new(0.0, k.fy * iz, -k.fy * x.y * iz2);
+            let du = Vector3::new(k.fx * iz, zero, -k.fx * x.x * iz2);
+            let dv = Vector3::new(zero, k.fy * iz, -k.fy * x.y * iz2);
             // Each row: (X × d, d) for the pixel's gradient d.
-            let row = |d: Vector3<f64>| {
+            let row = |d: Vector3<T>| {
                 let c = x.cross(&d);
                 Vector6::new(c.x, c.y, c.z, d.x, d.y, d.z)
             };
@@ -516,7 +525,7 @@ fn refine_points<I: Iterator<Item = Point<f64>> + Clone>(
         }
         let Some(step) = jtj.cholesky().map(|c| c.solve(&-jtr)) else { break };
         // Halve the step until it lowers the cost.
-        let mut scale = 1.0;
+        let mut scale = T::one();
         let mut moved = false;
         for _ in 0..8 {
             let s = step * scale;
@@ -527,9 +536,9 @@ fn refine_points<I: Iterator<Item = Point<f64>> + Clone>(
                 (pose, cost, moved) = (candidate, c, true);
                 break;
             }
-            scale *= 0.5;
+            scale *= T::of(0.5);
         }
-        if !moved || (step * scale).norm() < 1e-10 {
+        if !moved || (step * scale).norm() < T::TINY_POSE_STEP {
             break;
         }
     }
@@ -620,7 +629,7 @@ fn sample_indices(rng: &mut rand_pcg::Pcg32, n: usize, sample: usize, out: &mut 
 }
 
 /// The correspondences `mask` marks, as solver points.
-fn marked<'a>(points: &'a [Correspondence], mask: &'a [bool]) -> impl Iterator<Item = Point<f64>> + Clone + 'a {
+fn marked<'a, T: Real>(points: &'a [Correspondence], mask: &'a [bool]) -> impl Iterator<Item = Point<T>> + Clone + 'a {
     points.iter().zip(mask).filter(|(_, m)| **m).map(|(c, _)| point(c))
 }
 
@@ -640,6 +649,9 @@ fn mark<T: Real>(
     }
     count
 }
+
+/// Refinement steps of [`ransac`] in `f64`, after the others in `f32`.
+const POLISH_STEPS: u32 = 1;
 
 /// Robust PnP: RANSAC over minimal EPnP samples, then EPnP and
 /// Gauss–Newton on the largest consensus set (see the
@@ -707,14 +719,22 @@ pub fn ransac(
         return Err(PnpError::NoConsensus);
     };
     mark(&k32, points, &hypothesis, threshold2_f32, inliers);
-    let hypothesis = hypothesis.to_f64();
-    let consensus = || marked(points, inliers);
+    let hypothesis = hypothesis.cast::<f64>();
+    let consensus = || marked::<f64>(points, inliers);
     let start = epnp_points(&k, consensus()).unwrap_or(hypothesis);
     // Start from whichever fits the consensus set better.
     let start = if start.cost(&k, consensus()).0 <= hypothesis.cost(&k, consensus()).0 { start } else { hypothesis };
-    let refined = refine_points(&k, consensus(), start, config.refine_iterations);
+    // All refinement steps but the last in f32, the last in f64; the f32
+    // ones are kept only if they lowered the f64 cost (they cannot where
+    // the start does not fit f32).
+    let polish = config.refine_iterations.min(POLISH_STEPS);
+    let coarse =
+        refine_points(&k32, marked::<f32>(points, inliers), start.cast::<f32>(), config.refine_iterations - polish)
+            .cast::<f64>();
+    let start = if coarse.cost(&k, consensus()).0 < start.cost(&k, consensus()).0 { coarse } else { start };
+    let refined = refine_points(&k, consensus(), start, polish);
     let count = mark(&k, points, &refined, threshold2, inliers);
-    let consensus = || marked(points, inliers);
+    let consensus = || marked::<f64>(points, inliers);
     let (cost, seen) = refined.cost(&k, consensus());
     Ok(PnpSolution {
         pose: refined.to_pose()?,
@@ -850,7 +870,7 @@ mod tests {
     /// `f64` EPnP on the first `sample` of them, `None` if it found none.
     fn hypothesis_error<T: Real>(pts: &[Correspondence], sample: usize) -> Option<f64> {
         let k = Intrinsics::<T>::new(&CAMERA).unwrap();
-        let pose = epnp_points(&k, pts[..sample].iter().map(point::<T>)).ok()?.to_f64();
+        let pose = epnp_points(&k, pts[..sample].iter().map(point::<T>)).ok()?.cast::<f64>();
         let k64 = Intrinsics::<f64>::new(&CAMERA).unwrap();
         pts.iter()
             .map(|c| k64.squared_error(&pose.apply(&point::<f64>(c).object), point::<f64>(c).pixel))
