@@ -935,6 +935,26 @@ mod tests {
     }
 
     #[test]
+    fn ransac_reaches_the_f64_optimum() {
+        // Pixel noise, every point within the threshold: RANSAC's consensus
+        // is every point, and its refinement (f32 steps, the last in f64)
+        // must land where ten f64 steps from EPnP land.
+        let pose = truth(0.35, -0.25, 0.6, [0.15, -0.1, 3.5]);
+        let mut rng = rand_pcg::Pcg32::seed_from_u64(21);
+        let noise: Vec<[f32; 2]> =
+            (0..150).map(|_| [0, 1].map(|_| (rng.next_u32() as f32 / u32::MAX as f32 - 0.5) * 1.5)).collect();
+        let pts = project(&cloud(150, false, 12), &pose, |i| noise[i]);
+        let config = RansacConfig { threshold_px: 5.0, ..RansacConfig::DEFAULT };
+        let mut mask = vec![false; pts.len()];
+        let sol = ransac(&pts, &CAMERA, &config, &mut mask).unwrap();
+        assert_eq!(sol.inliers, pts.len());
+        let (best, rms) = refine(&pts, &CAMERA, &epnp(&pts, &CAMERA).unwrap(), 10).unwrap();
+        assert!(angle_between(&sol.pose.rotation, &best.rotation) < 1e-5, "{sol:?} vs {best:?}");
+        assert!(position_error(&sol.pose, &best) < 1e-5 * pose.translation[2], "{sol:?} vs {best:?}");
+        assert!((sol.rms_px - rms).abs() < 1e-4, "{} vs {rms}", sol.rms_px);
+    }
+
+    #[test]
     fn refinement_converges_from_a_perturbed_start() {
         let pose = truth(0.2, -0.4, 1.0, [0.3, -0.2, 3.0]);
         let pts = project(&cloud(80, false, 8), &pose, |_| [0.0; 2]);
