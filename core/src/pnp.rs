@@ -721,9 +721,12 @@ pub fn ransac(
     mark(&k32, points, &hypothesis, threshold2_f32, inliers);
     let hypothesis = hypothesis.cast::<f64>();
     let consensus = || marked::<f64>(points, inliers);
+    let cost_of = |t: &Transform<f64>| t.cost(&k, consensus()).0;
     let start = epnp_points(&k, consensus()).unwrap_or(hypothesis);
     // Start from whichever fits the consensus set better.
-    let start = if start.cost(&k, consensus()).0 <= hypothesis.cost(&k, consensus()).0 { start } else { hypothesis };
+    let (start_cost, hypothesis_cost) = (cost_of(&start), cost_of(&hypothesis));
+    let (start, start_cost) =
+        if start_cost <= hypothesis_cost { (start, start_cost) } else { (hypothesis, hypothesis_cost) };
     // All refinement steps but the last in f32, the last in f64; the f32
     // ones are kept only if they lowered the f64 cost (they cannot where
     // the start does not fit f32).
@@ -731,7 +734,7 @@ pub fn ransac(
     let coarse =
         refine_points(&k32, marked::<f32>(points, inliers), start.cast::<f32>(), config.refine_iterations - polish)
             .cast::<f64>();
-    let start = if coarse.cost(&k, consensus()).0 < start.cost(&k, consensus()).0 { coarse } else { start };
+    let start = if cost_of(&coarse) < start_cost { coarse } else { start };
     let refined = refine_points(&k, consensus(), start, polish);
     let count = mark(&k, points, &refined, threshold2, inliers);
     let consensus = || marked::<f64>(points, inliers);
@@ -873,8 +876,8 @@ mod tests {
         let pose = epnp_points(&k, pts[..sample].iter().map(point::<T>)).ok()?.cast::<f64>();
         let k64 = Intrinsics::<f64>::new(&CAMERA).unwrap();
         pts.iter()
-            .map(|c| k64.squared_error(&pose.apply(&point::<f64>(c).object), point::<f64>(c).pixel))
-            .try_fold(0.0f64, |worst, e| Some(worst.max(e?.sqrt())))
+            .map(point::<f64>)
+            .try_fold(0.0f64, |worst, p| Some(worst.max(k64.squared_error(&pose.apply(&p.object), p.pixel)?.sqrt())))
     }
 
     #[test]
