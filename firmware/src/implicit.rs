@@ -48,7 +48,7 @@ use core::fmt;
 
 use crc::Digest;
 use orbpose_core::layout::Shape;
-use orbpose_core::model::arch::Arch;
+use orbpose_core::model::arch::{Arch, MAX_LAYERS};
 use orbpose_core::model::implicit::{
     self, BOX_OUTPUT, DETECTOR, DecodeError, Detection, DetectorMaps, HEATMAP_OUTPUT, MASK_OUTPUT, OBJECTS, POSE,
     POSE_BILINEAR, POSE_BILINEAR_PLAIN_RT, POSE_DEEP, POSE_PLAIN_RT, ROI, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
@@ -352,6 +352,65 @@ pub struct StageCounts {
     /// The averaging crops after the first: crop, network, decode and EPnP
     /// each (0 with one crop).
     pub averaging: u64,
+    /// The network on the first crop, layer by layer: `maps` is the sum
+    /// of the layers up to the last map head's, `dp_pnp` the rest's and
+    /// the return from the run.
+    pub layers: LayerCounts,
+    /// The detector, layer by layer (empty without one); `detect` adds
+    /// its input planes and the decode of its peaks.
+    pub detector_layers: LayerCounts,
+}
+
+/// What each layer of one run of a network cost: the counter's step from
+/// the end of the layer before (the run's start for the first) to the end
+/// of the layer, one count per layer of the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayerCounts {
+    counts: [u32; MAX_LAYERS],
+    len: usize,
+}
+
+impl Default for LayerCounts {
+    fn default() -> Self {
+        Self { counts: [0; MAX_LAYERS], len: 0 }
+    }
+}
+
+impl LayerCounts {
+    /// One count per layer, in the network's order (empty when the
+    /// network did not run). A layer's count saturates at `u32::MAX`.
+    #[must_use]
+    pub fn as_slice(&self) -> &[u32] {
+        self.counts.get(..self.len).unwrap_or(&[])
+    }
+
+    fn record(&mut self, layer: usize, count: u64) {
+        if let Some(slot) = self.counts.get_mut(layer) {
+            *slot = u32::try_from(count).unwrap_or(u32::MAX);
+            self.len = self.len.max(layer + 1);
+        }
+    }
+}
+
+/// Runs `model` on the input already in `arena`, reading `counter` after
+/// every layer, from `start` (the counter's value just before the call);
+/// `after(layer, value)` sees each value read.
+fn run_counted(
+    model: &ValidatedModel<'_>,
+    arena: &mut [i8],
+    start: u64,
+    counter: &mut impl FnMut() -> u64,
+    mut after: impl FnMut(usize, u64),
+) -> Result<LayerCounts, ModelError> {
+    let mut layers = LayerCounts::default();
+    let mut last = start;
+    model.run_observed(arena, |i, _| {
+        let now = counter();
+        layers.record(i, now.saturating_sub(last));
+        last = now;
+        after(i, now);
+    })?;
+    Ok(layers)
 }
 
 /// Where the region of interest came from.
@@ -433,6 +492,8 @@ fn detect(
     scene: &Scene<'_>,
     arena: &mut [i8],
     out: &mut [Detection],
+    counter: &mut impl FnMut() -> u64,
+    layers: &mut LayerCounts,
 ) -> Result<RoiSource, ImplicitError> {
     let input = detector.input_mut(arena)?;
     if input.len() != scene.image.len() {
@@ -441,7 +502,8 @@ fn detect(
     for (slot, &p) in input.iter_mut().zip(scene.image) {
         *slot = centre_pixel(p);
     }
-    detector.run(arena)?;
+    let start = counter();
+    *layers = run_counted(detector, arena, start, counter, |_, _| {})?;
     let (heat, boxes) = (detector.output(arena, HEATMAP_OUTPUT)?, detector.output(arena, BOX_OUTPUT)?);
     let (hq, bq) = (detector.output_quant(HEATMAP_OUTPUT), detector.output_quant(BOX_OUTPUT));
     let grid = DETECTOR.shape(DETECTOR.output_at(HEATMAP_OUTPUT));
@@ -546,8 +608,11 @@ pub fn run(
     let object = usize::try_from(scene.target.object).ok().filter(|&k| k < OBJECTS);
     let object = object.ok_or(ImplicitError::Object(scene.target.object))?;
     let td = counter();
+    let mut detector_layers = LayerCounts::default();
     let source = match detector {
-        Some(d) => detect(d, scene, arena.as_mut_slice(), detections.as_mut_slice())?,
+        Some(d) => {
+            detect(d, scene, arena.as_mut_slice(), detections.as_mut_slice(), &mut counter, &mut detector_layers)?
+        }
         None => RoiSource::Scene,
     };
     let roi = match source {
@@ -567,9 +632,9 @@ pub fn run(
     let heads = [MASK_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT].map(|o| arch.output_at(o));
     let last_map = arch.layers().iter().rposition(|l| heads.contains(&l.output)).ok_or(ImplicitError::Shape)?;
     let mut t2 = t1;
-    model.run_observed(arena, |i, _| {
+    let layers = run_counted(model, arena.as_mut_slice(), t1, &mut counter, |i, now| {
         if i == last_map {
-            t2 = counter();
+            t2 = now;
         }
     })?;
     let t3 = counter();
@@ -631,6 +696,8 @@ pub fn run(
             decode: d(t3, t4),
             epnp: d(t4, t5),
             averaging: d(t5, t6),
+            layers,
+            detector_layers,
         },
     })
 }
@@ -729,10 +796,16 @@ mod tests {
             ticks
         })
         .unwrap();
-        // One counter read per stage boundary, eight in all.
-        assert_eq!(ticks, 8);
-        let stages = StageCounts { detect: 1, crop: 1, maps: 1, dp_pnp: 1, decode: 1, epnp: 1, averaging: 1 };
-        assert_eq!(first.counts, stages);
+        // One counter read after each layer of the first crop's network
+        // and one per other stage boundary, seven (the maps' end is their
+        // last layer's read).
+        let layers = model.arch().layer_count();
+        assert_eq!(ticks, 7 + layers as u64);
+        let c = &first.counts;
+        assert_eq!((c.detect, c.crop, c.decode, c.epnp, c.averaging), (1, 1, 1, 1, 1));
+        assert_eq!(c.maps + c.dp_pnp, layers as u64 + 1);
+        assert_eq!(c.layers.as_slice(), vec![1; layers]);
+        assert!(c.detector_layers.as_slice().is_empty());
         assert_eq!((first.source, first.roi, first.crops), (RoiSource::Scene, scene.roi, implicit::CROPS));
         assert!(first.correspondences <= POINTS);
         // One crop: the same network outputs and EPnP, and the mean is the

@@ -23,6 +23,8 @@
 //! implicit.validate_instructions=<validating the implicit-pose blob>
 //! implicit=pose roi=<source> <cx>,<cy>,<side> maps_crc=0x... rt=<12 raw int8> network=<R row-major>,<t> epnp=<R>,<t> inliers=<k>/<n> crops=<k> averaged=<R>,<t> epnp_averaged=<R>,<t> fused=<R>,<t>
 //! implicit.instructions=<detect>,<crop>,<maps>,<dp-pnp>,<decode>,<epnp>,<averaging>
+//! implicit.layers=<the first crop's network, one count per layer>
+//! implicit.detector_layers=<the detector's, one count per layer; empty without one>
 //! result=pass
 //! ```
 //!
@@ -58,12 +60,7 @@ pub fn write_smoke<W: Write>(
     match result {
         Ok(smoke) => {
             out.write_str("output=")?;
-            for (i, value) in smoke.output.iter().enumerate() {
-                if i > 0 {
-                    out.write_char(',')?;
-                }
-                write!(out, "{value}")?;
-            }
+            write_list(out, &smoke.output)?;
             out.write_char('\n')?;
             writeln!(out, "checksum=0x{:08x}", smoke.checksum)?;
         }
@@ -151,12 +148,7 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
     }
     let roi = &report.roi;
     write!(out, " {},{},{} maps_crc=0x{:08x} rt=", roi.cx, roi.cy, roi.side, report.maps_crc)?;
-    for (i, q) in report.rt.iter().enumerate() {
-        if i > 0 {
-            out.write_char(',')?;
-        }
-        write!(out, "{q}")?;
-    }
+    write_list(out, &report.rt)?;
     out.write_str(" network=")?;
     match &report.network {
         Ok(pose) => write_rigid(out, pose)?,
@@ -185,7 +177,23 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
         out,
         "\nimplicit.instructions={},{},{},{},{},{},{}",
         c.detect, c.crop, c.maps, c.dp_pnp, c.decode, c.epnp, c.averaging
-    )
+    )?;
+    out.write_str("implicit.layers=")?;
+    write_list(out, c.layers.as_slice())?;
+    out.write_str("\nimplicit.detector_layers=")?;
+    write_list(out, c.detector_layers.as_slice())?;
+    out.write_char('\n')
+}
+
+/// Writes `values` comma-separated.
+fn write_list<W: Write, T: fmt::Display>(out: &mut W, values: &[T]) -> fmt::Result {
+    for (i, value) in values.iter().enumerate() {
+        if i > 0 {
+            out.write_char(',')?;
+        }
+        write!(out, "{value}")?;
+    }
+    Ok(())
 }
 
 /// Writes `implicit=absent` (a build without an implicit-pose scene).

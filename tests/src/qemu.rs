@@ -110,6 +110,11 @@ pub struct ImplicitLines {
     /// `implicit.validate_instructions=`, when the report has it (the
     /// host's run has not).
     pub validate_instructions: Option<u64>,
+    /// `implicit.layers=`: the first crop's network, one count per layer.
+    pub layers: Vec<u64>,
+    /// `implicit.detector_layers=`: the detector's, one count per layer
+    /// (empty without a detector).
+    pub detector_layers: Vec<u64>,
 }
 
 /// Parses the implicit-pose lines of a report (or of the host's run);
@@ -117,7 +122,13 @@ pub struct ImplicitLines {
 /// an `error=` line or a missing line.
 pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String> {
     let mut lines = ImplicitLines::default();
-    let mut counts = None;
+    let (mut counts, mut layers, mut detector_layers) = (None, None, None);
+    let list = |line: &str, value: &str| -> Result<Vec<u64>, String> {
+        if value.is_empty() {
+            return Ok(Vec::new());
+        }
+        value.split(',').map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("bad line {line:?}: {e}"))
+    };
     for line in text.lines().map(str::trim) {
         let Some((key, value)) = line.split_once('=') else { continue };
         match key {
@@ -125,12 +136,13 @@ pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String>
             "implicit" => lines.result = line.to_owned(),
             "implicit.validate_instructions" => lines.validate_instructions = Some(parse_count(line, value)?),
             "implicit.instructions" => {
-                let parsed: Result<Vec<u64>, _> = value.split(',').map(str::parse).collect();
-                counts = match parsed.map_err(|e| format!("bad line {line:?}: {e}"))?[..] {
+                counts = match list(line, value)?[..] {
                     [a, b, c, d, e, f, g] => Some([a, b, c, d, e, f, g]),
                     _ => return Err(format!("bad line {line:?}")),
                 };
             }
+            "implicit.layers" => layers = Some(list(line, value)?),
+            "implicit.detector_layers" => detector_layers = Some(list(line, value)?),
             "error" => return Err(format!("firmware reported an error: {value}")),
             _ => {}
         }
@@ -139,6 +151,8 @@ pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String>
         return Err("no implicit= line".to_owned());
     }
     lines.instructions = counts.ok_or("no implicit.instructions= line")?;
+    lines.layers = layers.ok_or("no implicit.layers= line")?;
+    lines.detector_layers = detector_layers.ok_or("no implicit.detector_layers= line")?;
     Ok(Some(lines))
 }
 

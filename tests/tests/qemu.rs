@@ -166,6 +166,26 @@ fn check_board(board: &Board) {
     assert_eq!(implicit.result.contains("roi=scene"), !detector, "{}: {}", board.name, implicit.result);
     assert!(implicit.instructions[1..].iter().all(|&n| n > 0), "{}: {:?}", board.name, implicit.instructions);
     assert!(implicit.validate_instructions.is_some_and(|n| n > 0), "{}: no implicit validation count", board.name);
+    // The per-layer counts of the first crop's network: one for each
+    // layer, the maps' stage the sum of a prefix of them, the head's the
+    // rest and the return from the run (0.1 % of it at most).
+    let layers = &implicit.layers;
+    assert_eq!(layers.len(), host_implicit().layers.len(), "{}: {layers:?}", board.name);
+    assert!(!layers.is_empty() && layers.iter().all(|&n| n > 0), "{}: {layers:?}", board.name);
+    let prefix: Vec<u64> = layers
+        .iter()
+        .scan(0, |sum, &n| {
+            *sum += n;
+            Some(*sum)
+        })
+        .collect();
+    assert!(prefix.contains(&maps), "{}: maps {maps} is no prefix of {layers:?}", board.name);
+    let head = prefix.last().copied().unwrap_or(0) - maps;
+    assert!(head <= dp_pnp && dp_pnp - head <= dp_pnp / 1_000, "{}: head {dp_pnp}, its layers {head}", board.name);
+    let detector_layers = &implicit.detector_layers;
+    assert_eq!(!detector_layers.is_empty(), detector, "{}: {detector_layers:?}", board.name);
+    let in_layers: u64 = detector_layers.iter().sum();
+    assert!(in_layers <= detect && detector_layers.iter().all(|&n| n > 0), "{}: {detector_layers:?}", board.name);
 }
 
 #[test]

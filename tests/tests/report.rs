@@ -34,7 +34,8 @@ const FLIGHT: &str = "flight.validate_instructions=7\r\nframe.0=pose fused_crc=0
                       flight.frames=2 poses=1 expected=yes\r\n";
 
 const IMPLICIT: &str = "implicit.validate_instructions=9\r\nimplicit=pose maps_crc=0x00000002 rt=1,2\r\n\
-                        implicit.instructions=0,1,2,3,4,5,6\r\n";
+                        implicit.instructions=0,1,2,3,4,5,6\r\nimplicit.layers=7,8,9\r\n\
+                        implicit.detector_layers=\r\n";
 
 #[test]
 fn parses_flight_lines() {
@@ -43,6 +44,8 @@ fn parses_flight_lines() {
         result: "implicit=pose maps_crc=0x00000002 rt=1,2".into(),
         instructions: [0, 1, 2, 3, 4, 5, 6],
         validate_instructions: Some(9),
+        layers: vec![7, 8, 9],
+        detector_layers: vec![],
     };
     assert_eq!(report.implicit, Some(implicit));
     let expected = FlightLines {
@@ -73,6 +76,11 @@ fn rejects_errors_and_missing_lines() {
     // The six counts of a firmware from before the averaging crops: refused.
     let six = IMPLICIT.replace("implicit.instructions=0,1,2,3,4,5,6", "implicit.instructions=0,1,2,3,4,5");
     assert!(parse_report(&format!("{SMOKE}{FLIGHT}{six}")).unwrap_err().contains("implicit.instructions"));
+    // A firmware from before the per-layer counts: refused.
+    let no_layers = IMPLICIT.replace("implicit.layers=7,8,9", "");
+    assert!(parse_report(&format!("{SMOKE}{FLIGHT}{no_layers}")).unwrap_err().contains("implicit.layers"));
+    let bad_layers = IMPLICIT.replace("implicit.detector_layers=", "implicit.detector_layers=1,,2");
+    assert!(parse_report(&format!("{SMOKE}{FLIGHT}{bad_layers}")).unwrap_err().contains("detector_layers"));
     let failed = parse_report(&format!("{SMOKE}{FLIGHT}error=implicit: model: bad blob\n")).unwrap_err();
     assert!(failed.contains("bad blob"), "{failed}");
     let unexpected = FLIGHT.replace("frame.1.expected=yes", "frame.1.expected=no");

@@ -14,8 +14,13 @@
 //! (`.data` + `.bss` + stack), and `implicit_pose`: the implicit-pose
 //! network on the fixture's scene, its instructions by stage (detector,
 //! crop, maps, DP-PnP head, decode, EPnP + RANSAC) and the totals of its two ways to a
-//! pose. Exits 1 with a one-line error when the build
-//! or the run fails.
+//! pose, and its two networks layer by layer: `implicit_pose.layers` and
+//! `implicit_pose.detector_layers` (each layer's operator, output shape,
+//! MACs, instructions and instructions per MAC; the first crop's run of
+//! the pose network) and `implicit_pose.by_op` and
+//! `implicit_pose.detector_by_op` (the same summed per operator, most
+//! instructions first). `--layers` prints those tables as text. Exits 1
+//! with a one-line error when the build or the run fails.
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -44,6 +49,86 @@ struct Args {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Print the implicit-pose networks' costs layer by layer and per
+    /// operator (text).
+    #[arg(long, conflicts_with = "json")]
+    layers: bool,
+}
+
+/// The layers of `blob` (as `orbpose inspect` describes them) with the
+/// instructions each took, and the same summed per operator: `(layers,
+/// by_op)`; both empty without counts (a network that did not run).
+fn layer_profile(blob: &[u8], counts: &[u64]) -> Result<(Value, Value), String> {
+    if counts.is_empty() {
+        return Ok((json!([]), json!([])));
+    }
+    let described = orbpose_host::inspect::inspect(blob)?;
+    let layers = described["layers"].as_array().ok_or("inspect gave no layers")?;
+    if layers.len() != counts.len() {
+        return Err(format!("{} layers counted, the blob has {}", counts.len(), layers.len()));
+    }
+    let per_mac = |instructions: u64, macs: u64| (macs > 0).then(|| instructions as f64 / macs as f64);
+    let mut by_op: Vec<(String, u64, u64, u64)> = Vec::new();
+    let mut rows = Vec::new();
+    for (layer, &instructions) in layers.iter().zip(counts) {
+        let op = layer["op"].as_str().unwrap_or("?").to_owned();
+        let macs = layer["macs"].as_u64().unwrap_or(0);
+        rows.push(json!({
+            "index": layer["index"], "op": op, "shape": layer["shape"], "macs": macs,
+            "instructions": instructions, "instructions_per_mac": per_mac(instructions, macs),
+        }));
+        match by_op.iter_mut().find(|(name, ..)| *name == op) {
+            Some((_, n, m, i)) => (*n, *m, *i) = (*n + 1, *m + macs, *i + instructions),
+            None => by_op.push((op, 1, macs, instructions)),
+        }
+    }
+    by_op.sort_by_key(|&(_, _, _, instructions)| std::cmp::Reverse(instructions));
+    let total: u64 = counts.iter().sum();
+    let by_op = by_op
+        .into_iter()
+        .map(|(op, layers, macs, instructions)| {
+            json!({
+                "op": op, "layers": layers, "macs": macs, "instructions": instructions,
+                "instructions_per_mac": per_mac(instructions, macs),
+                "share": instructions as f64 / total.max(1) as f64,
+            })
+        })
+        .collect();
+    Ok((Value::Array(rows), Value::Array(by_op)))
+}
+
+/// The bytes of the shipped blob called `name`.
+fn shipped_blob(name: &str) -> Result<Vec<u8>, String> {
+    orbpose_weights::find(name).map(|e| e.bytes.to_vec()).ok_or_else(|| format!("no shipped {name}"))
+}
+
+/// `--layers`' text: one line per layer, then one per operator.
+fn print_layers(title: &str, layers: &Value, by_op: &Value) {
+    let ratio = |v: &Value| v.as_f64().map_or_else(|| "-".to_owned(), |r| format!("{r:.2}"));
+    println!("{title}: layer, operator, output shape, MACs, instructions, instructions per MAC");
+    for l in layers.as_array().into_iter().flatten() {
+        println!(
+            "  {:>3} {:<28} {:<18} {:>11} {:>12} {:>6}",
+            l["index"],
+            l["op"].as_str().unwrap_or("?"),
+            l["shape"].to_string(),
+            l["macs"],
+            l["instructions"],
+            ratio(&l["instructions_per_mac"])
+        );
+    }
+    println!("{title} per operator: layers, MACs, instructions, share, instructions per MAC");
+    for o in by_op.as_array().into_iter().flatten() {
+        println!(
+            "  {:<28} {:>3} {:>11} {:>12} {:>5.1} % {:>6}",
+            o["op"].as_str().unwrap_or("?"),
+            o["layers"],
+            o["macs"],
+            o["instructions"],
+            o["share"].as_f64().unwrap_or(0.0) * 100.0,
+            ratio(&o["instructions_per_mac"])
+        );
+    }
 }
 
 /// Bytes of the ELF sections whose names start with each prefix.
@@ -98,9 +183,14 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
         }));
     }
     let per_frame = if totals.is_empty() { 0 } else { totals.iter().sum::<u64>() / totals.len() as u64 };
-    let implicit = run.report.implicit.as_ref().map(|i| {
+    let implicit = run.report.implicit.as_ref().map(|i| -> Result<Value, String> {
         let [detect, crop, maps, dp_pnp, decode, epnp, averaging] = i.instructions;
-        json!({
+        let (layers, by_op) = layer_profile(&shipped_blob(orbpose_firmware::implicit::BLOB)?, &i.layers)?;
+        let detector = match orbpose_weights::find(orbpose_firmware::implicit::DETECTOR_BLOB) {
+            Some(_) => layer_profile(&shipped_blob(orbpose_firmware::implicit::DETECTOR_BLOB)?, &i.detector_layers)?,
+            None => (json!([]), json!([])),
+        };
+        Ok(json!({
             "validate_instructions": i.validate_instructions,
             "crops": orbpose_core::model::implicit::CROPS,
             "instructions": {
@@ -111,9 +201,14 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
             "epnp_pose_instructions": crop + maps + epnp,
             "fused_pose_instructions": crop + maps + dp_pnp + decode + epnp,
             "averaged_fused_pose_instructions": crop + maps + dp_pnp + decode + epnp + averaging,
+            "layers": layers,
+            "by_op": by_op,
+            "detector_layers": detector.0,
+            "detector_by_op": detector.1,
             "result": i.result,
-        })
+        }))
     });
+    let implicit = implicit.transpose()?;
     Ok(json!({
         "target": board.target,
         "board": board.name,
@@ -145,6 +240,12 @@ fn main() -> ExitCode {
     match result {
         Ok(value) if args.json => {
             println!("{value}");
+            ExitCode::SUCCESS
+        }
+        Ok(value) if args.layers => {
+            let i = &value["implicit_pose"];
+            print_layers(&format!("{} pose network", board.name), &i["layers"], &i["by_op"]);
+            print_layers(&format!("{} detector", board.name), &i["detector_layers"], &i["detector_by_op"]);
             ExitCode::SUCCESS
         }
         Ok(value) => {
