@@ -79,11 +79,26 @@ impl Requant {
     ///
     /// The left shift wraps like the two's-complement `int32` multiply of
     /// TFLite and CMSIS-NN on every target we run on.
+    ///
+    /// The high multiply is [`saturating_rounding_doubling_high_mul`]'s
+    /// value in fewer instructions: for a multiplier that is not
+    /// `i32::MIN` (none is, [`Self::new`]) it never saturates, and its
+    /// truncated quotient with a sign-dependent nudge equals the floor of
+    /// `(a·b + 2^30) / 2^31`. For `p = a·b < 0`, with `q = -p`:
+    /// `trunc((p + 1 - 2^30) / 2^31) = -floor((q + 2^30 - 1) / 2^31)
+    /// = -ceil((q - 2^30) / 2^31) = floor((2^30 - q) / 2^31)`; for
+    /// `p >= 0` both are the same floor. That is CMSIS-NN's
+    /// `arm_nn_doubling_high_mult_no_sat`: one `smull`, a 64-bit add and a
+    /// shift on the M7, where the nudge's select took a second multiply.
+    /// The unit tests check it against the literal form.
     #[must_use]
     pub const fn apply(self, acc: i32) -> i32 {
         let left = if self.shift > 0 { self.shift as u32 } else { 0 };
         let right = if self.shift < 0 { self.shift.unsigned_abs() } else { 0 };
-        let x = saturating_rounding_doubling_high_mul(acc.wrapping_shl(left), self.multiplier);
+        let product = acc.wrapping_shl(left) as i64 * self.multiplier as i64;
+        // |product| <= 2^62 - 2^31, so the sum fits and the quotient is
+        // in i32.
+        let x = ((product + (1 << 30)) >> 31) as i32;
         rounding_divide_by_pot(x, right)
     }
 
@@ -331,6 +346,42 @@ mod tests {
         assert_eq!(rounding_divide_by_pot(7, 0), 7);
         assert_eq!(rounding_divide_by_pot(i32::MIN, 31), -1);
         assert_eq!(rounding_divide_by_pot(i32::MAX, 31), 1);
+    }
+
+    /// `Requant::apply` against TFLite's literal composition.
+    fn literal(r: Requant, acc: i32) -> i32 {
+        let left = r.shift().max(0) as u32;
+        let right = (-r.shift()).max(0) as u32;
+        rounding_divide_by_pot(saturating_rounding_doubling_high_mul(acc.wrapping_shl(left), r.multiplier()), right)
+    }
+
+    #[test]
+    fn apply_is_tflites_composition() -> Result<(), KernelError> {
+        let edges = [i32::MIN, i32::MIN + 1, -(1 << 30) - 1, -(1 << 30), -3, -2, -1, 0, 1, 2, 3, 1 << 30, i32::MAX];
+        let multipliers = [0, 1, 2, 3, (1 << 30) - 1, 1 << 30, (1 << 30) + 1, 1_518_500_250, i32::MAX - 1, i32::MAX];
+        for &m in &multipliers {
+            for shift in -31..=31 {
+                let r = Requant::new(m, shift)?;
+                for &acc in &edges {
+                    assert_eq!(r.apply(acc), literal(r, acc), "acc {acc} multiplier {m} shift {shift}");
+                }
+            }
+        }
+        // A linear congruential walk over every operand (Numerical
+        // Recipes' constants): deterministic, no dependency.
+        let mut state = 0x2545_f491_u32;
+        let mut next = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            state
+        };
+        for _ in 0..200_000 {
+            let acc = next().cast_signed() >> (next() % 24);
+            let m = (next() >> 1).cast_signed() >> (next() % 8);
+            let shift = (next() % 63) as i32 - 31;
+            let r = Requant::new(m, shift)?;
+            assert_eq!(r.apply(acc), literal(r, acc), "acc {acc} multiplier {m} shift {shift}");
+        }
+        Ok(())
     }
 
     #[test]
