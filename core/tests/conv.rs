@@ -40,8 +40,11 @@ struct Case {
 }
 
 /// Extents of one spatial axis: (input, window, stride, dilation, pad, output).
+/// Windows of 5 reach past the optimised kernels' 16 runs a pixel (5 × 5
+/// dilated taps, 5 × 5 transposed taps at stride 1), which they hand to
+/// the reference kernel.
 fn axis(mode: Mode) -> impl Strategy<Value = (usize, usize, usize, usize, usize, usize)> {
-    (1usize..=7, 1usize..=4, 1usize..=3, 1usize..=3)
+    (1usize..=7, 1usize..=5, 1usize..=3, 1usize..=3)
         .prop_flat_map(move |(input, window, stride, dilation)| {
             let transposed = matches!(mode, Mode::Transposed | Mode::TransposedOptimized);
             let dilation = if transposed { 1 } else { dilation };

@@ -40,6 +40,12 @@ pub fn conv2d(
 ) -> Result<(), KernelError> {
     let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
     let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Forward)?;
+    // A window cut into more runs than a `Window` holds (a kernel of more
+    // than MAX_RUNS rows, or a dilated one of more than MAX_RUNS taps)
+    // takes the reference kernel; no description has one (tested below).
+    if forward_runs(fs.h, fs.w, ax.dilation) > MAX_RUNS {
+        return crate::kernels::reference::conv2d(input, weights, params, output);
+    }
 
     let ic = is.c;
     let (row_len, filter_row_len) = (is.w * ic, fs.w * ic);
@@ -58,28 +64,78 @@ pub fn conv2d(
                 let paired = ox + 1 < os.w && ax.forward_taps(ox + 1, is.w) == cols;
                 let (first_col, col_count) = (cols.start, cols.len());
                 let left = (ox * ax.stride + first_col * ax.dilation).saturating_sub(ax.pad);
-                // The window's runs: (input start, filter start, length).
-                let runs = || {
-                    rows.clone().enumerate().flat_map(move |(j, ky)| {
-                        let x_row = (top + j * ay.dilation) * row_len + left * ic;
-                        let w_row = ky * filter_row_len + first_col * ic;
-                        let (count, len) = if ax.dilation == 1 { (1, col_count * ic) } else { (col_count, ic) };
-                        (0..count).map(move |i| (x_row + i * ax.dilation * ic, w_row + i * ic, len))
-                    })
-                };
+                let mut window = Window::new(if ax.dilation == 1 { col_count * ic } else { ic });
+                for (j, ky) in rows.clone().enumerate() {
+                    let x_row = (top + j * ay.dilation) * row_len + left * ic;
+                    let w_row = ky * filter_row_len + first_col * ic;
+                    if ax.dilation == 1 {
+                        window.push(x_row, w_row)?;
+                    } else {
+                        for i in 0..col_count {
+                            window.push(x_row + i * ax.dilation * ic, w_row + i * ic)?;
+                        }
+                    }
+                }
                 let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
                 if paired {
                     let next = pixels.next().ok_or(KernelError::LengthMismatch)?;
-                    output_pixel_pair([out, next], image, ax.stride * ic, weights, &channels, params, runs)?;
+                    output_pixel_pair([out, next], image, ax.stride * ic, weights, &channels, params, &window)?;
                     ox += 2;
                 } else {
-                    output_pixel(out, image, weights, &channels, params, runs)?;
+                    output_pixel(out, image, weights, &channels, params, &window)?;
                     ox += 1;
                 }
             }
         }
     }
     Ok(())
+}
+
+/// Most runs of one output pixel's window ([`Window`]): a 3 × 3 dilated
+/// kernel's taps.
+const MAX_RUNS: usize = 9;
+
+/// Runs of a forward window of `rows × cols` taps: one per row when the
+/// columns are contiguous (dilation 1 along the width), else one per tap.
+const fn forward_runs(rows: usize, cols: usize, width_dilation: usize) -> usize {
+    if width_dilation == 1 { rows } else { rows * cols }
+}
+
+/// Taps of a transposed window of `window` along one axis at `stride`
+/// that reach one output: every `stride`-th.
+const fn transposed_runs(window: usize, stride: usize) -> usize {
+    window.div_ceil(if stride == 0 { 1 } else { stride })
+}
+
+/// The taps of one output pixel's window that fall inside the input, as
+/// runs of `len` bytes alike in the NHWC input and the OHWI filter: each
+/// run's start in the image and in a filter item. Found once per pixel,
+/// read for every output channel.
+struct Window {
+    starts: [(usize, usize); MAX_RUNS],
+    runs: usize,
+    len: usize,
+}
+
+impl Window {
+    const fn new(len: usize) -> Self {
+        Self { starts: [(0, 0); MAX_RUNS], runs: 0, len }
+    }
+
+    /// Appends the run at `x` in the image and `w` in the filter item; the
+    /// callers' MAX_RUNS checks make a full window unreachable, but it is
+    /// still an error value.
+    fn push(&mut self, x: usize, w: usize) -> Result<(), KernelError> {
+        let slot = self.starts.get_mut(self.runs).ok_or(KernelError::LengthMismatch)?;
+        *slot = (x, w);
+        self.runs += 1;
+        Ok(())
+    }
+
+    /// The runs' (image start, filter start).
+    fn starts(&self) -> &[(usize, usize)] {
+        self.starts.get(..self.runs).unwrap_or(&[])
+    }
 }
 
 /// Transposed 2-D convolution:
@@ -102,9 +158,14 @@ pub fn transpose_conv2d(
 ) -> Result<(), KernelError> {
     let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
     let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Transposed)?;
+    // More taps reaching one output pixel than a `Window` holds take the
+    // reference kernel too.
     let (Some(_), Some(_)) = (ay.transposed_taps(0, is.h), ax.transposed_taps(0, is.w)) else {
         return crate::kernels::reference::transpose_conv2d(input, weights, params, output);
     };
+    if transposed_runs(ay.window, ay.stride) * transposed_runs(ax.window, ax.stride) > MAX_RUNS {
+        return crate::kernels::reference::transpose_conv2d(input, weights, params, output);
+    }
     let ic = is.c;
     let row_len = is.w * ic;
     let mut pixels = output.data_mut().chunks_exact_mut(os.c);
@@ -113,14 +174,14 @@ pub fn transpose_conv2d(
             let rows = ay.transposed_taps(oy, is.h).ok_or(KernelError::BadStride)?;
             for ox in 0..os.w {
                 let cols = ax.transposed_taps(ox, is.w).ok_or(KernelError::BadStride)?;
-                let runs = || {
-                    let cols = cols.clone();
-                    rows.clone().flat_map(move |(ky, iy)| {
-                        cols.clone().map(move |(kx, ix)| ((iy * is.w + ix) * ic, (ky * fs.w + kx) * ic, ic))
-                    })
-                };
+                let mut window = Window::new(ic);
+                for (ky, iy) in rows.clone() {
+                    for (kx, ix) in cols.clone() {
+                        window.push((iy * is.w + ix) * ic, (ky * fs.w + kx) * ic)?;
+                    }
+                }
                 let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
-                output_pixel(out, image, weights, &channels, params, runs)?;
+                output_pixel(out, image, weights, &channels, params, &window)?;
             }
         }
     }
@@ -128,22 +189,27 @@ pub fn transpose_conv2d(
 }
 
 /// One output pixel of a dense convolution: for each output channel, the
-/// sum over the window's `runs` (input start in `image`, filter start,
-/// length) of their dot products, plus bias, requantised. Two output
-/// channels at a time share each input load.
+/// sum over the `window`'s runs of their dot products, plus bias,
+/// requantised. Two output channels at a time share each input load.
 #[inline]
-fn output_pixel<R: Iterator<Item = (usize, usize, usize)>>(
+fn output_pixel(
     out: &mut [i8],
     image: &[i8],
     weights: &ConvWeights<'_>,
     channels: &ChannelParams<'_>,
     params: &ConvParams,
-    runs: impl Fn() -> R,
+    window: &Window,
 ) -> Result<(), KernelError> {
-    let offset = params.input_offset;
+    let (offset, len) = (params.input_offset, window.len);
     let finish = |acc: i32, bias: i32, requant| {
         quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
     };
+    // The input runs, sliced once for every channel.
+    let mut inputs = [(&[][..], 0usize); MAX_RUNS];
+    for (slot, &(x, w)) in inputs.iter_mut().zip(window.starts()) {
+        *slot = (run(image, x, len)?, w);
+    }
+    let inputs = inputs.get(..window.runs).unwrap_or(&[]);
     let mut filters = weights.filter.data().chunks_exact(weights.filter.shape().item_len());
     let mut params_of = channels.iter();
     let mut slots = out.iter_mut();
@@ -151,15 +217,15 @@ fn output_pixel<R: Iterator<Item = (usize, usize, usize)>>(
         if let (Some(slot2), Some(filter2), Some((bias2, requant2))) = (slots.next(), filters.next(), params_of.next())
         {
             let (mut acc, mut acc2) = (0i32, 0i32);
-            for (x, w, len) in runs() {
-                let (a, b) = dot2(run(image, x, len)?, offset, run(filter, w, len)?, run(filter2, w, len)?);
+            for &(x, w) in inputs {
+                let (a, b) = dot2(x, offset, run(filter, w, len)?, run(filter2, w, len)?);
                 (acc, acc2) = (acc.wrapping_add(a), acc2.wrapping_add(b));
             }
             (*slot, *slot2) = (finish(acc, bias, requant), finish(acc2, bias2, requant2));
         } else {
             let mut acc = 0i32;
-            for (x, w, len) in runs() {
-                acc = acc.wrapping_add(dot(run(image, x, len)?, offset, run(filter, w, len)?));
+            for &(x, w) in inputs {
+                acc = acc.wrapping_add(dot(x, offset, run(filter, w, len)?));
             }
             *slot = finish(acc, bias, requant);
         }
@@ -172,19 +238,25 @@ fn output_pixel<R: Iterator<Item = (usize, usize, usize)>>(
 /// [`output_pixel`] for each, with two output channels by two pixels per
 /// [`dot2x2`].
 #[inline]
-fn output_pixel_pair<R: Iterator<Item = (usize, usize, usize)>>(
+fn output_pixel_pair(
     [out, out2]: [&mut [i8]; 2],
     image: &[i8],
     step: usize,
     weights: &ConvWeights<'_>,
     channels: &ChannelParams<'_>,
     params: &ConvParams,
-    runs: impl Fn() -> R,
+    window: &Window,
 ) -> Result<(), KernelError> {
-    let offset = params.input_offset;
+    let (offset, len) = (params.input_offset, window.len);
     let finish = |acc: i32, bias: i32, requant| {
         quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
     };
+    // Both pixels' input runs, sliced once for every channel.
+    let mut inputs = [(&[][..], &[][..], 0usize); MAX_RUNS];
+    for (slot, &(x, w)) in inputs.iter_mut().zip(window.starts()) {
+        *slot = (run(image, x, len)?, run(image, x + step, len)?, w);
+    }
+    let inputs = inputs.get(..window.runs).unwrap_or(&[]);
     let mut filters = weights.filter.data().chunks_exact(weights.filter.shape().item_len());
     let mut params_of = channels.iter();
     let mut slots = out.iter_mut().zip(out2.iter_mut());
@@ -193,24 +265,18 @@ fn output_pixel_pair<R: Iterator<Item = (usize, usize, usize)>>(
             (slots.next(), filters.next(), params_of.next())
         {
             let (mut s, mut t, mut u, mut z) = (0i32, 0i32, 0i32, 0i32);
-            for (x, w, len) in runs() {
-                let [ds, dt, du, dz] = dot2x2(
-                    run(image, x, len)?,
-                    run(image, x + step, len)?,
-                    offset,
-                    run(filter, w, len)?,
-                    run(filter2, w, len)?,
-                );
+            for &(x, y, w) in inputs {
+                let [ds, dt, du, dz] = dot2x2(x, y, offset, run(filter, w, len)?, run(filter2, w, len)?);
                 (s, t, u, z) = (s.wrapping_add(ds), t.wrapping_add(dt), u.wrapping_add(du), z.wrapping_add(dz));
             }
             (*a, *a2) = (finish(s, bias, requant), finish(t, bias2, requant2));
             (*b, *b2) = (finish(u, bias, requant), finish(z, bias2, requant2));
         } else {
             let (mut acc, mut acc2) = (0i32, 0i32);
-            for (x, w, len) in runs() {
+            for &(x, y, w) in inputs {
                 let f = run(filter, w, len)?;
-                acc = acc.wrapping_add(dot(run(image, x, len)?, offset, f));
-                acc2 = acc2.wrapping_add(dot(run(image, x + step, len)?, offset, f));
+                acc = acc.wrapping_add(dot(x, offset, f));
+                acc2 = acc2.wrapping_add(dot(y, offset, f));
             }
             (*a, *b) = (finish(acc, bias, requant), finish(acc2, bias, requant));
         }
@@ -224,4 +290,26 @@ fn output_pixel_pair<R: Iterator<Item = (usize, usize, usize)>>(
 #[inline]
 fn run(data: &[i8], start: usize, len: usize) -> Result<&[i8], KernelError> {
     data.get(start..start + len).ok_or(KernelError::LengthMismatch)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{KNOWN, Op};
+
+    /// No layer of a shipped description falls back to the reference
+    /// kernel: every window fits a `Window`.
+    #[test]
+    fn every_description_fits_a_window() {
+        for arch in &KNOWN {
+            for layer in arch.layers() {
+                let runs = match layer.op {
+                    Op::Conv2d { kernel, dilation, .. } => forward_runs(kernel.into(), kernel.into(), dilation.into()),
+                    Op::TransposeConv2d { kernel, stride, .. } => transposed_runs(kernel.into(), stride.into()).pow(2),
+                    _ => continue,
+                };
+                assert!(runs <= MAX_RUNS, "{}: {:?} needs {runs} runs", arch.name(), layer.op);
+            }
+        }
+    }
 }
