@@ -7,11 +7,11 @@
 mod common;
 
 use common::{Data, at, finish, sentinel};
-use orbpose_core::kernels::Geometry;
 use orbpose_core::kernels::reference::activation::LutQuant;
 use orbpose_core::kernels::reference::{
     AddParams, ConvParams, ConvWeights, EcaParams, FullyConnectedParams, Lut, MulParams, ScseParams, eca, scse,
 };
+use orbpose_core::kernels::{Geometry, optimized};
 use orbpose_core::quant::Requantization;
 use orbpose_core::{Activation, KernelError, Requant, Shape, Tensor, TensorMut};
 use proptest::prelude::*;
@@ -132,6 +132,10 @@ proptest! {
         let mut scratch = vec![0i8; p.scratch_len(shape)];
         let mut out = sentinel(x.len());
         scse(Tensor::new(shape, &x).unwrap(), &p, &mut scratch, TensorMut::new(shape, &mut out).unwrap()).unwrap();
+        // The optimised kernel: the same bytes.
+        let mut fast = sentinel(x.len());
+        optimized::scse(Tensor::new(shape, &x).unwrap(), &p, &mut scratch, TensorMut::new(shape, &mut fast).unwrap()).unwrap();
+        prop_assert_eq!(&fast, &out);
 
         let f = |acc: i64, r: Requant, off: i32, lo: i32| finish(acc, r.multiplier(), r.shift(), off, lo, 127);
         let pooled = gap(&x, s);
@@ -193,4 +197,103 @@ fn attention_scratch_and_kernel_errors() {
     let bad = EcaParams { scale: MulParams { output_offset: 300, ..scale }, ..p };
     assert_eq!(eca(t, &bad, &mut scratch, TensorMut::new(shape, &mut out).unwrap()), Err(KernelError::BadOffset));
     assert!(out.iter().all(|&v| v == 0x5a), "output written before an error");
+}
+
+/// Each way an scSE call can be wrong gives the optimised kernel the
+/// reference's error, with `output` untouched by both.
+#[test]
+fn optimized_scse_fails_as_the_reference_does() {
+    let shape = Shape::new(1, 3, 2, 4);
+    let x: Vec<i8> = (0..24).map(|i| (i * 37 % 251) as i8).collect();
+    let (squeeze, excite, spatial) = ([3i8; 8], [-2i8; 8], [5i8; 4]);
+    let (lut, goff) = gate_lut(7);
+    let r = Requant::new(1 << 30, -6).unwrap();
+    let plain =
+        FullyConnectedParams { input_offset: 3, filter_offset: 0, output_offset: -2, activation: Activation::NONE };
+    let mul =
+        MulParams { input1_offset: 3, input2_offset: goff, output: r, output_offset: 1, activation: Activation::NONE };
+    let p = ScseParams {
+        squeeze: ConvWeights {
+            filter: Tensor::new(Shape::new(2, 1, 1, 4), &squeeze).unwrap(),
+            bias: None,
+            requant: Requantization::PerTensor(r),
+        },
+        squeeze_params: plain,
+        excite: ConvWeights {
+            filter: Tensor::new(Shape::new(4, 1, 1, 2), &excite).unwrap(),
+            bias: None,
+            requant: Requantization::PerTensor(r),
+        },
+        excite_params: plain,
+        channel_gate: &lut,
+        channel_scale: mul,
+        spatial: ConvWeights {
+            filter: Tensor::new(Shape::new(1, 1, 1, 4), &spatial).unwrap(),
+            bias: None,
+            requant: Requantization::PerTensor(r),
+        },
+        spatial_params: ConvParams::new(Geometry::UNIT, 3, 0),
+        spatial_gate: &lut,
+        spatial_scale: mul,
+        combine: AddParams {
+            input1_offset: -1,
+            input1: r,
+            input2_offset: -1,
+            input2: r,
+            left_shift: 20,
+            output: r,
+            output_offset: 0,
+            activation: Activation::NONE,
+        },
+    };
+    let bad_offset = MulParams { output_offset: 300, ..mul };
+    let wide = [5i8; 8];
+    let cases = [
+        ("valid", p, shape, 0),
+        ("scratch", p, shape, 1),
+        ("channel scale", ScseParams { channel_scale: bad_offset, ..p }, shape, 0),
+        ("spatial scale", ScseParams { spatial_scale: bad_offset, ..p }, shape, 0),
+        // Two faults: the first the reference meets decides the error.
+        ("channel scale and output shape", ScseParams { channel_scale: bad_offset, ..p }, Shape::new(1, 2, 3, 4), 0),
+        (
+            "spatial filter and combine",
+            ScseParams {
+                spatial: ConvWeights { filter: Tensor::new(Shape::new(2, 1, 1, 4), &wide).unwrap(), ..p.spatial },
+                combine: AddParams { left_shift: 30, ..p.combine },
+                ..p
+            },
+            shape,
+            0,
+        ),
+        ("combine", ScseParams { combine: AddParams { left_shift: 30, ..p.combine }, ..p }, shape, 0),
+        ("output shape", p, Shape::new(1, 2, 3, 4), 0),
+        (
+            "spatial filter",
+            ScseParams {
+                spatial: ConvWeights { filter: Tensor::new(Shape::new(2, 1, 1, 4), &wide).unwrap(), ..p.spatial },
+                ..p
+            },
+            shape,
+            0,
+        ),
+    ];
+    for (name, params, out_shape, short) in cases {
+        let mut results = Vec::new();
+        for kernel in [scse, optimized::scse] {
+            let mut scratch = vec![0i8; p.scratch_len(shape) - short];
+            let mut out = sentinel(x.len());
+            let r = kernel(
+                Tensor::new(shape, &x).unwrap(),
+                &params,
+                &mut scratch,
+                TensorMut::new(out_shape, &mut out).unwrap(),
+            );
+            if r.is_err() {
+                assert!(out.iter().all(|&v| v == 0x5a), "{name}: output written before an error");
+            }
+            results.push((r, out));
+        }
+        assert_eq!(results[0], results[1], "{name}");
+        assert_eq!(results[0].0.is_ok(), name == "valid", "{name}: {:?}", results[0].0);
+    }
 }

@@ -622,7 +622,7 @@ impl<'a> ValidatedModel<'a> {
                         activation: Activation::NONE,
                     },
                 };
-                k::scse(x, &p, scratch, y)?;
+                crate::kernels::optimized::scse(x, &p, scratch, y)?;
             }
             (Op::ImplicitQuery { factor, frequencies }, LayerParams::Implicit { params, rows, cols }) => {
                 let (oh, ow) = (shape(y_id).h, shape(y_id).w);

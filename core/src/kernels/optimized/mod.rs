@@ -6,8 +6,10 @@
 //! feature turns it on ([`dsp`]). `core/tests/` runs every randomized case
 //! of an operator through both and the model executor calls these.
 
+pub mod attention;
 pub mod conv;
 mod dot;
 pub mod dsp;
 
+pub use attention::scse;
 pub use conv::{conv2d, transpose_conv2d};

@@ -130,60 +130,92 @@ impl ScseParams<'_> {
     }
 }
 
+/// scSE's scratch, in the order [`ScseParams::scratch_len`] counts it.
+pub(crate) struct ScseScratch<'a> {
+    /// The pooled input, `[n, 1, 1, c]`.
+    pub pooled: &'a mut [i8],
+    /// The squeeze's output, `[n, 1, 1, c / r]`.
+    pub squeezed: &'a mut [i8],
+    /// The channel gate, `[n, 1, 1, c]`.
+    pub channel_gate: &'a mut [i8],
+    /// The spatial gate, `[n, h, w, 1]`.
+    pub spatial_gate: &'a mut [i8],
+    /// Input × channel gate, `[n, h, w, c]`.
+    pub channel_out: &'a mut [i8],
+    /// Input × spatial gate, `[n, h, w, c]`.
+    pub spatial_out: &'a mut [i8],
+}
+
+impl<'a> ScseScratch<'a> {
+    /// Splits `scratch` for an input of shape `s`.
+    pub(crate) fn take(mut scratch: &'a mut [i8], s: Shape, params: &ScseParams<'_>) -> Result<Self, KernelError> {
+        let reduced = params.squeeze.filter.shape().n;
+        let elements = s.elements()?;
+        Ok(Self {
+            pooled: take(&mut scratch, s.n * s.c)?,
+            squeezed: take(&mut scratch, s.n * reduced)?,
+            channel_gate: take(&mut scratch, s.n * s.c)?,
+            spatial_gate: take(&mut scratch, s.n * s.h * s.w)?,
+            channel_out: take(&mut scratch, elements)?,
+            spatial_out: take(&mut scratch, elements)?,
+        })
+    }
+
+    /// The channel gate of `input`, `sigmoid(excite(squeeze(avg_pool)))`,
+    /// into `channel_gate`.
+    pub(crate) fn channel_branch(&mut self, input: Tensor<'_>, params: &ScseParams<'_>) -> Result<(), KernelError> {
+        let s = input.shape();
+        let gate_shape = channel_gate_shape(s);
+        let squeezed_shape = Shape::new(s.n, 1, 1, params.squeeze.filter.shape().n);
+        global_avg_pool(input, TensorMut::new(gate_shape, &mut *self.pooled)?)?;
+        fully_connected(
+            Tensor::new(gate_shape, self.pooled)?,
+            &params.squeeze,
+            &params.squeeze_params,
+            TensorMut::new(squeezed_shape, &mut *self.squeezed)?,
+        )?;
+        fully_connected(
+            Tensor::new(squeezed_shape, self.squeezed)?,
+            &params.excite,
+            &params.excite_params,
+            TensorMut::new(gate_shape, &mut *self.channel_gate)?,
+        )?;
+        params.channel_gate.apply_in_place(self.channel_gate);
+        Ok(())
+    }
+
+    /// The spatial gate of `input`, `sigmoid(conv1x1)`, into
+    /// `spatial_gate`.
+    pub(crate) fn spatial_branch(&mut self, input: Tensor<'_>, params: &ScseParams<'_>) -> Result<(), KernelError> {
+        let spatial_shape = spatial_gate_shape(input.shape());
+        conv2d(
+            input,
+            &params.spatial,
+            &params.spatial_params,
+            TensorMut::new(spatial_shape, &mut *self.spatial_gate)?,
+        )?;
+        params.spatial_gate.apply_in_place(self.spatial_gate);
+        Ok(())
+    }
+}
+
 /// scSE on `input` `[n, h, w, c]` into `output` of the same shape.
 pub fn scse(
     input: Tensor<'_>,
     params: &ScseParams<'_>,
-    mut scratch: &mut [i8],
+    scratch: &mut [i8],
     output: TensorMut<'_>,
 ) -> Result<(), KernelError> {
     let s = input.shape();
-    let reduced = params.squeeze.filter.shape().n;
-    let elements = s.elements()?;
-    let pooled = take(&mut scratch, s.n * s.c)?;
-    let squeezed = take(&mut scratch, s.n * reduced)?;
-    let channel_gate = take(&mut scratch, s.n * s.c)?;
-    let spatial_gate = take(&mut scratch, s.n * s.h * s.w)?;
-    let channel_out = take(&mut scratch, elements)?;
-    let spatial_out = take(&mut scratch, elements)?;
-
-    // Channel branch.
-    let gate_shape = channel_gate_shape(s);
-    let squeezed_shape = Shape::new(s.n, 1, 1, reduced);
-    global_avg_pool(input, TensorMut::new(gate_shape, &mut *pooled)?)?;
-    fully_connected(
-        Tensor::new(gate_shape, pooled)?,
-        &params.squeeze,
-        &params.squeeze_params,
-        TensorMut::new(squeezed_shape, &mut *squeezed)?,
-    )?;
-    fully_connected(
-        Tensor::new(squeezed_shape, squeezed)?,
-        &params.excite,
-        &params.excite_params,
-        TensorMut::new(gate_shape, &mut *channel_gate)?,
-    )?;
-    params.channel_gate.apply_in_place(channel_gate);
-    mul_broadcast(
-        input,
-        Tensor::new(gate_shape, channel_gate)?,
-        &params.channel_scale,
-        TensorMut::new(s, &mut *channel_out)?,
-    )?;
-
-    // Spatial branch.
-    let spatial_shape = spatial_gate_shape(s);
-    conv2d(input, &params.spatial, &params.spatial_params, TensorMut::new(spatial_shape, &mut *spatial_gate)?)?;
-    params.spatial_gate.apply_in_place(spatial_gate);
-    mul_broadcast(
-        input,
-        Tensor::new(spatial_shape, spatial_gate)?,
-        &params.spatial_scale,
-        TensorMut::new(s, &mut *spatial_out)?,
-    )?;
-
+    let mut b = ScseScratch::take(scratch, s, params)?;
+    b.channel_branch(input, params)?;
+    let channel_gate = Tensor::new(channel_gate_shape(s), b.channel_gate)?;
+    mul_broadcast(input, channel_gate, &params.channel_scale, TensorMut::new(s, &mut *b.channel_out)?)?;
+    b.spatial_branch(input, params)?;
+    let spatial_gate = Tensor::new(spatial_gate_shape(s), b.spatial_gate)?;
+    mul_broadcast(input, spatial_gate, &params.spatial_scale, TensorMut::new(s, &mut *b.spatial_out)?)?;
     if output.shape() != s {
         return Err(KernelError::ShapeMismatch);
     }
-    add(channel_out, spatial_out, &params.combine, output.into_data())
+    add(b.channel_out, b.spatial_out, &params.combine, output.into_data())
 }

@@ -34,7 +34,7 @@ pub struct AddParams {
 pub const MAX_ADD_LEFT_SHIFT: u32 = 22;
 
 impl AddParams {
-    fn check(&self) -> Result<(), KernelError> {
+    pub(crate) fn check(&self) -> Result<(), KernelError> {
         quant::check_input_offset(self.input1_offset)?;
         quant::check_input_offset(self.input2_offset)?;
         quant::check_output_offset(self.output_offset)?;
@@ -44,7 +44,9 @@ impl AddParams {
         Ok(())
     }
 
-    fn apply(&self, a: i8, b: i8) -> i8 {
+    /// One element of [`add`], after [`Self::check`].
+    #[inline]
+    pub(crate) fn apply(&self, a: i8, b: i8) -> i8 {
         let scaled = |x: i8, offset: i32, r: Requant| r.apply((i32::from(x) + offset) << self.left_shift);
         let sum = scaled(a, self.input1_offset, self.input1).wrapping_add(scaled(b, self.input2_offset, self.input2));
         quant::finish(sum, self.output, self.output_offset, self.activation)
@@ -86,13 +88,15 @@ pub struct MulParams {
 }
 
 impl MulParams {
-    fn check(&self) -> Result<(), KernelError> {
+    pub(crate) fn check(&self) -> Result<(), KernelError> {
         quant::check_input_offset(self.input1_offset)?;
         quant::check_input_offset(self.input2_offset)?;
         quant::check_output_offset(self.output_offset)
     }
 
-    fn apply(&self, a: i8, b: i8) -> i8 {
+    /// One element of [`mul`], after [`Self::check`].
+    #[inline]
+    pub(crate) fn apply(&self, a: i8, b: i8) -> i8 {
         // |product| <= 383^2: no overflow.
         let product = (i32::from(a) + self.input1_offset) * (i32::from(b) + self.input2_offset);
         quant::finish(product, self.output, self.output_offset, self.activation)
