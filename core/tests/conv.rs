@@ -103,6 +103,21 @@ fn case(mode: Mode) -> impl Strategy<Value = Case> {
         })
 }
 
+/// A pointwise convolution (1 × 1, stride 1, no padding), which the
+/// optimised kernel runs through its own loop: odd and even pixel and
+/// channel counts, input depths with and without a tail after whole words.
+fn pointwise_case() -> impl Strategy<Value = Case> {
+    (case(Mode::Conv), 1usize..=5, 1usize..=5, 1usize..=9, 1usize..=6, 1usize..=3).prop_map(
+        |(c, h, w, ic, oc, dilation)| Case {
+            input: [c.input[0], h, w, ic],
+            output: [c.input[0], h, w, oc],
+            filter: [oc, 1, 1, ic],
+            geometry: Geometry { dilation_h: dilation, dilation_w: dilation, ..Geometry::UNIT },
+            ..c
+        },
+    )
+}
+
 struct Data4 {
     input: Vec<i8>,
     filter: Vec<i8>,
@@ -348,6 +363,20 @@ proptest! {
     #[test]
     fn optimized_conv2d_equals_the_reference_kernel(
         c in case(Mode::Conv),
+        brk in proptest::option::of(breaks()),
+        offset in -1000i32..1000,
+    ) {
+        check_optimized_equals_reference(c, Mode::ConvOptimized, brk, offset)?;
+    }
+
+    #[test]
+    fn optimized_pointwise_conv2d_matches_reference(c in pointwise_case()) {
+        check_against_reference(&Case { mode: Mode::ConvOptimized, ..c })?;
+    }
+
+    #[test]
+    fn optimized_pointwise_conv2d_equals_the_reference_kernel(
+        c in pointwise_case(),
         brk in proptest::option::of(breaks()),
         offset in -1000i32..1000,
     ) {

@@ -46,6 +46,10 @@ pub fn conv2d(
     if forward_runs(fs.h, fs.w, ax.dilation) > MAX_RUNS {
         return crate::kernels::reference::conv2d(input, weights, params, output);
     }
+    // A pointwise layer: one input pixel per output pixel, in order.
+    if (fs.h, fs.w, ay.stride, ax.stride, ay.pad, ax.pad, os.h, os.w) == (1, 1, 1, 1, 0, 0, is.h, is.w) {
+        return pointwise(input.data(), is.c, weights, &channels, params, output.data_mut(), os.c);
+    }
 
     let ic = is.c;
     let (row_len, filter_row_len) = (is.w * ic, fs.w * ic);
@@ -86,6 +90,66 @@ pub fn conv2d(
                     ox += 1;
                 }
             }
+        }
+    }
+    Ok(())
+}
+
+/// A pointwise convolution (1 × 1, stride 1, no padding) of the pixels
+/// of `input` (`in_channels` each) into those of `out` (`out_channels`
+/// each): a product of the pixel matrix by the filter matrix. Output
+/// channel pairs are the outer loop, so that a pair's two filters, biases
+/// and requantisations stay put while every pixel pair passes through one
+/// [`dot2x2`] (an odd last channel through [`dot`], an odd last pixel
+/// through [`dot2`]). Kept out of [`conv2d`]: inlined there, the M7's
+/// windowed loops took 0.5 % more instructions (measured).
+#[inline(never)]
+fn pointwise(
+    input: &[i8],
+    in_channels: usize,
+    weights: &ConvWeights<'_>,
+    channels: &ChannelParams<'_>,
+    params: &ConvParams,
+    out: &mut [i8],
+    out_channels: usize,
+) -> Result<(), KernelError> {
+    let (offset, ic, oc) = (params.input_offset, in_channels, out_channels);
+    let finish = |acc: i32, bias: i32, requant| {
+        quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
+    };
+    // `check_dense` has matched the lengths: one filter of `ic` bytes per
+    // output channel, as many output pixels as input pixels.
+    let set = |pixel: &mut [i8], o: usize, value: i8| -> Result<(), KernelError> {
+        *pixel.get_mut(o).ok_or(KernelError::LengthMismatch)? = value;
+        Ok(())
+    };
+    let mut filters = weights.filter.data().chunks_exact(ic);
+    let mut params_of = channels.iter();
+    let mut o = 0;
+    while let (Some(f), Some((bias, requant))) = (filters.next(), params_of.next()) {
+        if let (Some(g), Some((bias2, requant2))) = (filters.next(), params_of.next()) {
+            let mut pairs = input.chunks_exact(2 * ic);
+            let mut outs = out.chunks_exact_mut(2 * oc);
+            for (x, y) in (&mut pairs).zip(&mut outs) {
+                let (x, x2) = x.split_at(ic);
+                let (y, y2) = y.split_at_mut(oc);
+                let [s, t, u, z] = dot2x2(x, x2, offset, f, g);
+                set(y, o, finish(s, bias, requant))?;
+                set(y, o + 1, finish(t, bias2, requant2))?;
+                set(y2, o, finish(u, bias, requant))?;
+                set(y2, o + 1, finish(z, bias2, requant2))?;
+            }
+            if let ([_, ..], y) = (pairs.remainder(), outs.into_remainder()) {
+                let (s, t) = dot2(pairs.remainder(), offset, f, g);
+                set(y, o, finish(s, bias, requant))?;
+                set(y, o + 1, finish(t, bias2, requant2))?;
+            }
+            o += 2;
+        } else {
+            for (x, y) in input.chunks_exact(ic).zip(out.chunks_exact_mut(oc)) {
+                set(y, o, finish(dot(x, offset, f), bias, requant))?;
+            }
+            o += 1;
         }
     }
     Ok(())

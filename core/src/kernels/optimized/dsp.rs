@@ -76,7 +76,7 @@ pub fn dot2(a: &[i8], a_offset: i32, b: &[i8], c: &[i8]) -> (i32, i32) {
 /// input runs `a` and `b` against two filters `w` and `v`, each filter
 /// word extended once for both pixels and each input word once for both
 /// filters (eight `smlad`, 16 MACs, per four bytes).
-#[inline]
+#[inline(always)]
 #[must_use]
 pub fn dot2x2(a: &[i8], b: &[i8], a_offset: i32, w: &[i8], v: &[i8]) -> [i32; 4] {
     let n = a.len().min(b.len()).min(w.len()).min(v.len());
