@@ -5,6 +5,7 @@
 mod common;
 
 use common::{Data, finish, requant, sentinel};
+use orbpose_core::kernels::optimized;
 use orbpose_core::kernels::reference::activation::LutQuant;
 use orbpose_core::kernels::reference::{
     AddParams, ConcatInput, Lut, MulParams, Padding4, add, clamp, concat_channels, mul, mul_broadcast, pad,
@@ -23,9 +24,11 @@ fn act() -> impl Strategy<Value = (i32, i32)> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(400))]
 
+    /// Both kernels: the optimised one reads the inputs' rescales from
+    /// tables from 512 elements on.
     #[test]
     fn add_matches_reference(
-        len in 1usize..200, seed in any::<u64>(),
+        len in prop_oneof![1usize..200, 500usize..1200], seed in any::<u64>(),
         o1 in -128i32..=128, o2 in -128i32..=128, oo in -128i32..=127,
         r1 in requant_strategy(), r2 in requant_strategy(), ro in ((1i32 << 30)..=i32::MAX, -24i32..=-10),
         left in 0u32..=20, (lo, hi) in act(),
@@ -38,12 +41,14 @@ proptest! {
             left_shift: left, output: Requant::new(ro.0, ro.1).unwrap(), output_offset: oo,
             activation: Activation::new(lo, hi).unwrap(),
         };
-        let mut out = sentinel(len);
-        add(&a, &b, &p, &mut out).unwrap();
-        for i in 0..len {
-            let s1 = requant((i64::from(a[i]) + i64::from(o1)) << left, r1.0, r1.1);
-            let s2 = requant((i64::from(b[i]) + i64::from(o2)) << left, r2.0, r2.1);
-            prop_assert_eq!(out[i], finish(s1 + s2, ro.0, ro.1, oo, lo, hi));
+        for kernel in [add, optimized::add] {
+            let mut out = sentinel(len);
+            kernel(&a, &b, &p, &mut out).unwrap();
+            for i in 0..len {
+                let s1 = requant((i64::from(a[i]) + i64::from(o1)) << left, r1.0, r1.1);
+                let s2 = requant((i64::from(b[i]) + i64::from(o2)) << left, r2.0, r2.1);
+                prop_assert_eq!(out[i], finish(s1 + s2, ro.0, ro.1, oo, lo, hi));
+            }
         }
     }
 
@@ -205,6 +210,13 @@ fn elementwise_shape_and_parameter_errors() {
     };
     assert_eq!(add(&a, &a, &ap, &mut out4), Err(KernelError::BadRequant));
     assert!(out4.iter().all(|&v| v == 0x5a));
+    // The optimised add, on tensors long enough for its tables: the same
+    // errors, nothing written.
+    let (long, mut out_long, mut short) = ([1i8; 600], sentinel(600), sentinel(599));
+    assert_eq!(optimized::add(&long, &long, &ap, &mut out_long), Err(KernelError::BadRequant));
+    let ap = AddParams { left_shift: 20, ..ap };
+    assert_eq!(optimized::add(&long, &long, &ap, &mut short), Err(KernelError::LengthMismatch));
+    assert!(out_long.iter().chain(&short).all(|&v| v == 0x5a));
     // A broadcast operand whose extent is neither 1 nor the input's.
     let b = [1i8; 2];
     let r = mul_broadcast(

@@ -525,7 +525,7 @@ impl<'a> ValidatedModel<'a> {
                     output_offset: zp(y_id),
                     activation: clamp(fused)?,
                 };
-                k::add(inputs[0], inputs[1], &ap, y.into_data())?;
+                crate::kernels::optimized::add(inputs[0], inputs[1], &ap, y.into_data())?;
             }
             (Op::Concat, LayerParams::Scalars(p)) => {
                 let mut parts = [ConcatInput { tensor: x, input_offset: 0, requant: Requant::IDENTITY }; 4];

@@ -1,5 +1,6 @@
 //! scSE with its two gated products and their sum in one pass.
 
+use super::elementwise::AddTables;
 use crate::KernelError;
 use crate::kernels::reference::ScseParams;
 use crate::kernels::reference::attention::ScseScratch;
@@ -15,9 +16,9 @@ use crate::layout::{Tensor, TensorMut};
 /// arithmetic, and then adds the two tensors. Here the two gates are
 /// computed as there, and each output element is the same three
 /// elementwise operations ([`MulParams`](crate::kernels::reference::MulParams)
-/// twice, then [`AddParams`](crate::kernels::reference::AddParams)) on
-/// one input byte, its channel's gate and its pixel's gate, read in one
-/// pass over the input.
+/// twice, then [`AddParams`](crate::kernels::reference::AddParams), its
+/// inputs' rescales read from [`AddTables`]) on one input byte, its
+/// channel's gate and its pixel's gate, read in one pass over the input.
 pub fn scse(
     input: Tensor<'_>,
     params: &ScseParams<'_>,
@@ -40,7 +41,8 @@ pub fn scse(
     if x.len() != out.len() {
         return Err(KernelError::LengthMismatch);
     }
-    let (channel, spatial, combine) = (&params.channel_scale, &params.spatial_scale, &params.combine);
+    let (channel, spatial) = (&params.channel_scale, &params.spatial_scale);
+    let combine = AddTables::new(&params.combine);
     let pixels = s.h * s.w;
     // Extents are at least 1 (`Shape::elements`), so no chunk length is 0.
     let images = x.chunks_exact(pixels * s.c).zip(out.chunks_exact_mut(pixels * s.c));

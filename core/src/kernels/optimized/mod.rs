@@ -10,6 +10,8 @@ pub mod attention;
 pub mod conv;
 mod dot;
 pub mod dsp;
+pub mod elementwise;
 
 pub use attention::scse;
 pub use conv::{conv2d, transpose_conv2d};
+pub use elementwise::add;

@@ -47,8 +47,24 @@ impl AddParams {
     /// One element of [`add`], after [`Self::check`].
     #[inline]
     pub(crate) fn apply(&self, a: i8, b: i8) -> i8 {
-        let scaled = |x: i8, offset: i32, r: Requant| r.apply((i32::from(x) + offset) << self.left_shift);
-        let sum = scaled(a, self.input1_offset, self.input1).wrapping_add(scaled(b, self.input2_offset, self.input2));
+        self.finish(self.scaled_first(a).wrapping_add(self.scaled_second(b)))
+    }
+
+    /// The first input's value at the common scale.
+    #[inline]
+    pub(crate) fn scaled_first(&self, x: i8) -> i32 {
+        self.input1.apply((i32::from(x) + self.input1_offset) << self.left_shift)
+    }
+
+    /// The second input's value at the common scale.
+    #[inline]
+    pub(crate) fn scaled_second(&self, x: i8) -> i32 {
+        self.input2.apply((i32::from(x) + self.input2_offset) << self.left_shift)
+    }
+
+    /// The sum of the two scaled inputs, requantised, offset and clamped.
+    #[inline]
+    pub(crate) fn finish(&self, sum: i32) -> i8 {
         quant::finish(sum, self.output, self.output_offset, self.activation)
     }
 }
