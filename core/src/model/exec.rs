@@ -639,7 +639,7 @@ impl<'a> ValidatedModel<'a> {
                     requant: pair(rq, 0)?,
                     output_offset: zp(y_id),
                 };
-                k::implicit_query(x, &q, y)?;
+                crate::kernels::optimized::implicit_query(x, &q, y)?;
             }
             _ => return Err(ModelError::Table),
         }

@@ -11,7 +11,9 @@ pub mod conv;
 mod dot;
 pub mod dsp;
 pub mod elementwise;
+pub mod implicit;
 
 pub use attention::scse;
 pub use conv::{conv2d, transpose_conv2d};
 pub use elementwise::add;
+pub use implicit::implicit_query;

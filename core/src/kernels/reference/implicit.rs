@@ -185,7 +185,27 @@ fn check_axis(t: &AxisTable<'_>, out_len: usize, in_len: usize, e: usize) -> Res
 pub fn implicit_query(
     input: Tensor<'_>,
     params: &ImplicitQueryParams<'_>,
+    output: TensorMut<'_>,
+) -> Result<(), KernelError> {
+    implicit_query_mapped(input, params, output, |v| params.latent(v))
+}
+
+impl ImplicitQueryParams<'_> {
+    /// A latent value `v` of the input at the output's quantisation.
+    #[must_use]
+    pub(crate) fn latent(&self, v: i8) -> i8 {
+        quant::finish(i32::from(v) + self.input_offset, self.requant, self.output_offset, quant::Activation::NONE)
+    }
+}
+
+/// [`implicit_query`] with each latent value mapped by `latent`, which
+/// must be [`ImplicitQueryParams::latent`]'s values (the optimised kernel
+/// reads them from a table).
+pub(crate) fn implicit_query_mapped(
+    input: Tensor<'_>,
+    params: &ImplicitQueryParams<'_>,
     mut output: TensorMut<'_>,
+    latent: impl Fn(i8) -> i8,
 ) -> Result<(), KernelError> {
     let (is, os) = (input.shape(), output.shape());
     let (f, e) = (params.factor, params.encoding);
@@ -201,7 +221,6 @@ pub fn implicit_query(
     quant::check_output_offset(params.output_offset)?;
     check_axis(&params.rows, os.h, is.h, e)?;
     check_axis(&params.cols, os.w, is.w, e)?;
-    let act = quant::Activation::NONE;
     let mut pixels = output.data_mut().chunks_exact_mut(os.c);
     for n in 0..os.n {
         let rows = params.rows.index.chunks_exact(2).zip(params.rows.codes.chunks_exact(2 * e));
@@ -215,12 +234,7 @@ pub fn implicit_query(
                         let (Ok(ny), Ok(nx)) = (ny, nx) else { return Err(KernelError::ShapeMismatch) };
                         let z = input.pixel(n, ny, nx).ok_or(KernelError::ShapeMismatch)?;
                         for (&v, slot) in z.iter().zip(slots.by_ref()) {
-                            *slot = quant::finish(
-                                i32::from(v) + params.input_offset,
-                                params.requant,
-                                params.output_offset,
-                                act,
-                            );
+                            *slot = latent(v);
                         }
                         for (&c, slot) in ry.iter().chain(cx).zip(slots.by_ref()) {
                             *slot = c;
