@@ -17,7 +17,7 @@ use crate::layout::{Tensor, TensorMut};
 /// computed as there, and each output element is the same three
 /// elementwise operations ([`MulParams`](crate::kernels::reference::MulParams)
 /// twice, then [`AddParams`](crate::kernels::reference::AddParams), its
-/// inputs' rescales read from [`AddTables`]) on one input byte, its
+/// inputs' rescales read from tables as in [`add`](super::add)) on one input byte, its
 /// channel's gate and its pixel's gate, read in one pass over the input.
 pub fn scse(
     input: Tensor<'_>,

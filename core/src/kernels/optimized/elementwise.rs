@@ -38,8 +38,10 @@ impl<'p> AddTables<'p> {
 const TABLE_MIN_ELEMENTS: usize = 512;
 
 /// Elementwise add: [`reference::add`](crate::kernels::reference::add)'s
-/// signature, checks (its own) and outputs, bit for bit, through
-/// [`AddTables`] for tensors of at least 512 elements.
+/// signature, checks (its own) and outputs, bit for bit. From 512
+/// elements on, each input's rescaled values come from a table of all 256
+/// (built from the same [`AddParams`] methods the reference calls), so an
+/// element costs two loads and one requantisation instead of three.
 pub fn add(a: &[i8], b: &[i8], params: &AddParams, out: &mut [i8]) -> Result<(), KernelError> {
     if a.len() < TABLE_MIN_ELEMENTS {
         return crate::kernels::reference::add(a, b, params, out);
