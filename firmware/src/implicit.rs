@@ -48,10 +48,10 @@ use core::fmt;
 
 use crc::Digest;
 use orbpose_core::layout::Shape;
-use orbpose_core::model::arch::{Arch, MAX_LAYERS};
+use orbpose_core::model::arch::MAX_LAYERS;
 use orbpose_core::model::implicit::{
-    self, BOX_OUTPUT, DETECTOR, DecodeError, Detection, DetectorMaps, HEATMAP_OUTPUT, MASK_OUTPUT, OBJECTS, POSE,
-    POSE_BILINEAR, POSE_BILINEAR_PLAIN_RT, POSE_DEEP, POSE_PLAIN_RT, ROI, RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
+    self, BOX_OUTPUT, DETECTOR, DecodeError, Detection, DetectorMaps, HEATMAP_OUTPUT, MASK_OUTPUT, OBJECTS, POSE, ROI,
+    RT_OUTPUT, SRM_OUTPUT, XYZ_OUTPUT,
 };
 use orbpose_core::model::pipeline::centre_pixel;
 use orbpose_core::model::{ModelError, Plan, TensorQuant, ValidatedModel, blob};
@@ -68,11 +68,9 @@ pub const BLOB: &str = "implicit-pose.blob";
 /// The shipped detector blob, when there is one.
 pub const DETECTOR_BLOB: &str = "implicit-detect.blob";
 
-/// The pose networks the boards run, told apart by the description hash
-/// their blob records: the shipped description ([`POSE`]) and its
-/// variants (bilinear pyramid, plain RT head, both, deeper backbone), which
-/// all read the same input and give the same four outputs.
-pub const POSE_VARIANTS: [&Arch; 5] = [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT, &POSE_BILINEAR_PLAIN_RT, &POSE_DEEP];
+/// The pose networks the boards run: core's list, the shipped description
+/// and its variants.
+pub use orbpose_core::model::implicit::POSE_VARIANTS;
 
 /// [`POSE_VARIANTS`]' description hashes, worked out by the compiler.
 // Compile-time loops: an index out of bounds here fails the build, it

@@ -99,6 +99,36 @@ fn mean_add_mm(
     1000.0 * errors.iter().sum::<f64>() / errors.len() as f64
 }
 
+/// The shipped checkpoint loaded as another description: the error names
+/// the one it is; `eval-implicit` refuses weights of another family
+/// before it reads any scene.
+#[test]
+fn a_checkpoint_loaded_as_another_model_names_its_own() {
+    let path = weights("checkpoints/implicit-pose.safetensors");
+    let name = orbpose_host::inspect::name_of(arch_of(&shipped_blob())).expect("a named description");
+    assert_eq!(orbpose_host::eval::pipeline::models_of_checkpoint(&path), [name]);
+    let other = if name == "implicit-pose" { "implicit-pose-deep" } else { "implicit-pose" };
+    let error = load_float(other, &path).map(|_| ()).expect_err("a checkpoint of another description");
+    assert!(error.contains(&format!("it holds `{name}`: pass --model {name}")), "{error}");
+
+    let fusion = weights("checkpoints/vipe-fusion.safetensors");
+    let detector = weights("blobs/implicit-detect.blob");
+    let shipped = path.to_str().unwrap();
+    for (args, wanted) in [
+        (vec!["--checkpoint", fusion.to_str().unwrap()], "is no checkpoint of `implicit-pose`"),
+        (vec!["--checkpoint", shipped, "--model", "vipe-fusion"], "`vipe-fusion` is not `implicit-pose`"),
+        (vec!["--blob", detector.to_str().unwrap()], "holds `implicit-detect`, not `implicit-pose`"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_orbpose"))
+            .args(["eval-implicit", "--data", "/nonexistent"])
+            .args(&args)
+            .output()
+            .expect("run orbpose eval-implicit");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(wanted), "{args:?}: {stderr}");
+    }
+}
+
 #[test]
 fn int8_tracks_its_float_checkpoint() {
     let (set, images) = render();

@@ -285,6 +285,12 @@ pub const POSE_DEEP: Arch = pose(PoseConfig { deep: true, ..PoseConfig::DEFAULT 
 /// The default detector.
 pub const DETECTOR: Arch = detector(DetectorConfig::DEFAULT);
 
+/// The pose network ([`POSE`]) and its variants (bilinear pyramid, plain
+/// RT head, both, deeper backbone), told apart by the description hash a
+/// blob records: they all read the same input and give the same four
+/// outputs, so the boards and the host's evaluation take any of them.
+pub const POSE_VARIANTS: [&Arch; 5] = [&POSE, &POSE_BILINEAR, &POSE_PLAIN_RT, &POSE_BILINEAR_PLAIN_RT, &POSE_DEEP];
+
 /// Activation arena budget: as VIPE's, the Cortex-M7's 512 KiB AXI SRAM
 /// less room for everything else.
 pub const ARENA_BUDGET: usize = super::vipe::ARENA_BUDGET;

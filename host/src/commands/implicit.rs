@@ -7,12 +7,14 @@ use std::path::PathBuf;
 use clap::builder::TypedValueParser as _;
 use serde_json::{Value, json};
 
-use crate::eval::pipeline::{PoseInputArgs, blob_arch, load_float};
+use crate::eval::pipeline::{self, PoseInputArgs, blob_arch, load_float};
 use crate::implicit::data::GtSet;
 use crate::implicit::detect;
 use crate::implicit::eval::{Predictor, evaluate, instances_csv, report};
 use crate::inspect;
 use crate::parity::AlignedBlob;
+use orbpose_core::model::Arch;
+use orbpose_core::model::implicit;
 
 /// Options of `orbpose eval-implicit`.
 #[derive(Debug, Clone, clap::Args)]
@@ -26,9 +28,10 @@ pub struct ImplicitEvalArgs {
     /// int8 blob of the pose network.
     #[arg(long)]
     pub blob: Option<PathBuf>,
-    /// Description of the checkpoint (a blob names its own).
-    #[arg(long, default_value = "implicit-pose")]
-    pub model: String,
+    /// Description of the checkpoint (a blob names its own); by default
+    /// the one whose parameters are the checkpoint's tensors.
+    #[arg(long)]
+    pub model: Option<String>,
     /// The pose network's input.
     #[command(flatten)]
     pub pose_input: PoseInputArgs,
@@ -67,12 +70,31 @@ pub fn inputs(set: &GtSet, pose_input: &PoseInputArgs) -> Result<Vec<Vec<u8>>, S
     pose_input.input.images(&set.images, pose_input.fuser()?.as_ref())
 }
 
-/// Reads a blob and the description it names.
-fn read_blob(path: &std::path::Path) -> Result<(AlignedBlob, &'static orbpose_core::model::Arch), String> {
+/// Reads a blob and the description it names, which must be one of
+/// `expected` (the pose network's variants, or the detector).
+fn read_blob(path: &std::path::Path, expected: &[&Arch]) -> Result<(AlignedBlob, &'static Arch), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let blob = AlignedBlob::new(&bytes);
     let arch = blob_arch(&blob, "implicit")?;
+    if !expected.iter().any(|a| a.hash() == arch.hash()) {
+        return Err(format!("{} holds `{}`, not {}", path.display(), name(arch), names(expected)));
+    }
     Ok((blob, arch))
+}
+
+/// The host name of a known description.
+fn name(arch: &Arch) -> &str {
+    inspect::name_of(arch).unwrap_or(arch.name())
+}
+
+/// `a`, `a or b`, `a, b or c` of the descriptions' names.
+fn names(archs: &[&Arch]) -> String {
+    let named: Vec<String> = archs.iter().map(|a| format!("`{}`", name(a))).collect();
+    match named.split_last() {
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+        None => String::new(),
+    }
 }
 
 /// One box per instance (`None`: missed) and the detector's AP report.
@@ -81,7 +103,7 @@ type Detected = (Vec<Option<[f32; 4]>>, Value);
 /// The detector's boxes per instance and its AP report, if one was given.
 fn detected(a: &ImplicitEvalArgs, set: &GtSet, images: &[Vec<u8>]) -> Result<Option<Detected>, String> {
     let detections = if let Some(path) = &a.detector_blob {
-        let (blob, arch) = read_blob(path)?;
+        let (blob, arch) = read_blob(path, &[&implicit::DETECTOR])?;
         detect::detect_all(&detect::Detector::Int8 { arch, blob: &blob }, images)?
     } else if let Some(path) = &a.detector {
         let net = load_float("implicit-detect", path)?;
@@ -94,21 +116,55 @@ fn detected(a: &ImplicitEvalArgs, set: &GtSet, images: &[Vec<u8>]) -> Result<Opt
     Ok(Some((detect::matched_boxes(set, &detections), r)))
 }
 
+/// The pose network under evaluation: a blob and its description, or a
+/// float checkpoint.
+enum PoseNet {
+    Int8(AlignedBlob, &'static Arch),
+    Float(Box<crate::float::FloatNet>),
+}
+
+/// Reads `--blob` or `--checkpoint`, refusing anything but an implicit-pose
+/// description; without `--model`, a checkpoint's description is the one
+/// its tensors fit.
+fn pose_net(a: &ImplicitEvalArgs) -> Result<PoseNet, String> {
+    if let Some(path) = &a.blob {
+        let (blob, arch) = read_blob(path, &implicit::POSE_VARIANTS)?;
+        return Ok(PoseNet::Int8(blob, arch));
+    }
+    let path = a.checkpoint.as_ref().ok_or("give --checkpoint or --blob")?;
+    let pose = |arch: &Arch| implicit::POSE_VARIANTS.iter().any(|a| a.hash() == arch.hash());
+    let wanted = || names(&implicit::POSE_VARIANTS);
+    let model = match &a.model {
+        Some(model) => model.as_str(),
+        None => {
+            let fits = pipeline::models_of_checkpoint(path);
+            let fits: Vec<&str> = fits.into_iter().filter(|&m| inspect::arch_by_name(m).is_some_and(pose)).collect();
+            match fits[..] {
+                [one] => one,
+                [] => return Err(format!("{} is no checkpoint of {}", path.display(), wanted())),
+                _ => return Err(format!("{} fits {}: pass --model", path.display(), fits.join(", "))),
+            }
+        }
+    };
+    let arch = inspect::arch_by_name(model).ok_or_else(|| format!("unknown model `{model}`"))?;
+    if !pose(arch) {
+        return Err(format!("`{model}` is not {}", wanted()));
+    }
+    Ok(PoseNet::Float(Box::new(load_float(model, path)?)))
+}
+
 /// Runs `orbpose eval-implicit`.
 pub fn run(a: &ImplicitEvalArgs) -> Result<(), String> {
+    let net = pose_net(a)?;
     let set = GtSet::load(&a.data, a.limit)?;
     let images = inputs(&set, &a.pose_input)?;
     let detection = detected(a, &set, &images)?;
     let boxes = detection.as_ref().map(|(b, _)| &b[..]);
-    let (results, precision) = if let Some(path) = &a.blob {
-        let (blob, arch) = read_blob(path)?;
-        (evaluate(&set, &images, &Predictor::Int8 { arch, blob: &blob }, a.min_visible, boxes, a.crops)?, "int8")
-    } else {
-        let path = a.checkpoint.as_ref().ok_or("give --checkpoint or --blob")?;
-        inspect::arch_by_name(&a.model).ok_or_else(|| format!("unknown model `{}`", a.model))?;
-        let net = load_float(&a.model, path)?;
-        (evaluate(&set, &images, &Predictor::Float(&net), a.min_visible, boxes, a.crops)?, "float")
+    let (predictor, precision) = match &net {
+        PoseNet::Int8(blob, arch) => (Predictor::Int8 { arch, blob }, "int8"),
+        PoseNet::Float(net) => (Predictor::Float(net), "float"),
     };
+    let results = evaluate(&set, &images, &predictor, a.min_visible, boxes, a.crops)?;
     if let Some(path) = &a.instances {
         std::fs::write(path, instances_csv(&set, &results))
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;

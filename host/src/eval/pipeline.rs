@@ -248,9 +248,33 @@ fn blob_bytes(path: Option<&Path>, shipped: &str) -> Result<AlignedBlob, String>
 /// from a checkpoint.
 pub fn load_float(name: &str, path: &Path) -> Result<FloatNet, String> {
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
-    FloatNet::load(arch, path, &Device::Cpu)
-        .map(|(net, _)| net)
-        .map_err(|e| format!("cannot load {name} checkpoint {}: {e}", path.display()))
+    FloatNet::load(arch, path, &Device::Cpu).map(|(net, _)| net).map_err(|e| {
+        // candle names the first missing or misshapen tensor; say which
+        // description the file is.
+        let hint = match models_of_checkpoint(path)[..] {
+            [] => String::new(),
+            [one] => format!(" (it holds `{one}`: pass --model {one})"),
+            ref many => format!(" (it fits {})", many.join(", ")),
+        };
+        format!("cannot load {name} checkpoint {}: {e}{hint}", path.display())
+    })
+}
+
+/// The known descriptions whose parameters are exactly the tensors of the
+/// checkpoint at `path`, names and shapes (empty when none is, or the file
+/// does not read).
+#[must_use]
+pub fn models_of_checkpoint(path: &Path) -> Vec<&'static str> {
+    let Ok(tensors) = candle_core::safetensors::load(path, &Device::Cpu) else { return Vec::new() };
+    inspect::MODEL_NAMES
+        .iter()
+        .filter(|&&name| {
+            inspect::arch_by_name(name)
+                .and_then(|arch| FloatNet::load(arch, path, &Device::Cpu).ok())
+                .is_some_and(|(_, varmap)| varmap.all_vars().len() == tensors.len())
+        })
+        .copied()
+        .collect()
 }
 
 /// The known description a blob (`what`, for the messages) was exported
