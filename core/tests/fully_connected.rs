@@ -6,6 +6,7 @@
 mod common;
 
 use common::{Data, finish, finish_float, sentinel};
+use orbpose_core::kernels::optimized;
 use orbpose_core::kernels::reference::{ConvWeights, FullyConnectedParams, fully_connected};
 use orbpose_core::quant::Requantization;
 use orbpose_core::{Activation, KernelError, Requant, Shape, Tensor, TensorMut};
@@ -74,7 +75,17 @@ fn values(c: &Case) -> Values {
     }
 }
 
+/// A fully connected kernel: the reference or the optimised one.
+type Kernel = fn(Tensor<'_>, &ConvWeights<'_>, &FullyConnectedParams, TensorMut<'_>) -> Result<(), KernelError>;
+
+/// Both kernels, the reference first.
+const KERNELS: [Kernel; 2] = [fully_connected, optimized::fully_connected];
+
 fn run(c: &Case, v: &Values, p: &FullyConnectedParams, out: &mut [i8]) -> Result<(), KernelError> {
+    run_with(fully_connected, c, v, p, out)
+}
+
+fn run_with(kernel: Kernel, c: &Case, v: &Values, p: &FullyConnectedParams, out: &mut [i8]) -> Result<(), KernelError> {
     let depth: usize = c.item.iter().product();
     let requant = if c.per_channel {
         Requantization::PerChannel { multipliers: &v.multipliers, shifts: &v.shifts }
@@ -87,7 +98,7 @@ fn run(c: &Case, v: &Values, p: &FullyConnectedParams, out: &mut [i8]) -> Result
         requant,
     };
     let [h, w, ch] = c.item;
-    fully_connected(
+    kernel(
         Tensor::new(Shape::new(c.batches, h, w, ch), &v.input)?,
         &weights,
         p,
@@ -108,11 +119,12 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(400))]
 
     #[test]
-    fn fully_connected_matches_reference(c in case()) {
+    fn fully_connected_matches_reference(c in case(), optimised in any::<bool>()) {
         let v = values(&c);
         let depth: usize = c.item.iter().product();
         let mut out = sentinel(c.batches * c.out);
-        run(&c, &v, &params(&c), &mut out).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let kernel = KERNELS[usize::from(optimised)];
+        run_with(kernel, &c, &v, &params(&c), &mut out).map_err(|e| TestCaseError::fail(e.to_string()))?;
         for b in 0..c.batches {
             for o in 0..c.out {
                 let mut acc: i64 = v.bias.as_ref().map_or(0, |bias| i64::from(bias[o]));
@@ -144,7 +156,11 @@ proptest! {
             _ => v.shifts[0] = 31 + k,
         }
         let mut out = sentinel(c.batches * c.out);
-        prop_assert!(run(&c, &v, &p, &mut out).is_err());
+        let expected = run(&c, &v, &p, &mut out);
+        prop_assert!(expected.is_err());
+        prop_assert!(out.iter().all(|&x| x == 0x5a));
+        // The optimised kernel: the same error, nothing written.
+        prop_assert_eq!(run_with(optimized::fully_connected, &c, &v, &p, &mut out), expected);
         prop_assert!(out.iter().all(|&x| x == 0x5a));
     }
 }

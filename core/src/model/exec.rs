@@ -492,7 +492,7 @@ impl<'a> ValidatedModel<'a> {
                     output_offset: zp(y_id),
                     activation: clamp(fused)?,
                 };
-                k::fully_connected(x, &w, &p, y)?;
+                crate::kernels::optimized::fully_connected(x, &w, &p, y)?;
             }
             (Op::Eca { .. }, LayerParams::Eca { filter, params, table: t }) => {
                 let gate = table(t)?;

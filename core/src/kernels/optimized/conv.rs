@@ -252,6 +252,20 @@ pub fn transpose_conv2d(
     Ok(())
 }
 
+/// One row of a fully connected layer (`row` its input, `out` its
+/// outputs): [`output_pixel`] over one run, the whole row.
+pub(super) fn dense_row(
+    out: &mut [i8],
+    row: &[i8],
+    weights: &ConvWeights<'_>,
+    channels: &ChannelParams<'_>,
+    params: &ConvParams,
+) -> Result<(), KernelError> {
+    let mut window = Window::new(row.len());
+    window.push(0, 0)?;
+    output_pixel(out, row, weights, channels, params, &window)
+}
+
 /// One output pixel of a dense convolution: for each output channel, the
 /// sum over the `window`'s runs of their dot products, plus bias,
 /// requantised. Two output channels at a time share each input load.

@@ -11,9 +11,11 @@ pub mod conv;
 mod dot;
 pub mod dsp;
 pub mod elementwise;
+pub mod fully_connected;
 pub mod implicit;
 
 pub use attention::scse;
 pub use conv::{conv2d, transpose_conv2d};
 pub use elementwise::add;
+pub use fully_connected::fully_connected;
 pub use implicit::implicit_query;

@@ -34,6 +34,27 @@ pub fn fully_connected(
     params: &FullyConnectedParams,
     mut output: TensorMut<'_>,
 ) -> Result<(), KernelError> {
+    let (depth, channels) = check(&input, weights, params, &output)?;
+    let out_len = output.shape().c;
+    let rows = input.data().chunks_exact(depth);
+    for (row, out) in rows.zip(output.data_mut().chunks_exact_mut(out_len)) {
+        let filters = weights.filter.data().chunks_exact(depth);
+        for ((slot, w), (bias, requant)) in out.iter_mut().zip(filters).zip(channels.iter()) {
+            let acc = dot(row, params.input_offset, w, params.filter_offset);
+            *slot = quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation);
+        }
+    }
+    Ok(())
+}
+
+/// [`fully_connected`]'s checks, in its order: the depth and the
+/// per-channel parameters.
+pub(crate) fn check<'w>(
+    input: &Tensor<'_>,
+    weights: &ConvWeights<'w>,
+    params: &FullyConnectedParams,
+    output: &TensorMut<'_>,
+) -> Result<(usize, ChannelParams<'w>), KernelError> {
     let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
     let depth = is.item_len();
     if fs.item_len() != depth || os.n != is.n || os.h != 1 || os.w != 1 || os.c != fs.n {
@@ -43,15 +64,5 @@ pub fn fully_connected(
     quant::check_input_offset(params.filter_offset)?;
     quant::check_output_offset(params.output_offset)?;
     quant::check_depth(depth, params.input_offset, params.filter_offset)?;
-    let channels = ChannelParams::new(weights.bias, weights.requant, fs.n)?;
-
-    let rows = input.data().chunks_exact(depth);
-    for (row, out) in rows.zip(output.data_mut().chunks_exact_mut(os.c)) {
-        let filters = weights.filter.data().chunks_exact(depth);
-        for ((slot, w), (bias, requant)) in out.iter_mut().zip(filters).zip(channels.iter()) {
-            let acc = dot(row, params.input_offset, w, params.filter_offset);
-            *slot = quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation);
-        }
-    }
-    Ok(())
+    Ok((depth, ChannelParams::new(weights.bias, weights.requant, fs.n)?))
 }
