@@ -6,7 +6,7 @@ use crate::kernels::reference::fully_connected::check;
 use crate::kernels::reference::{ConvParams, ConvWeights, FullyConnectedParams};
 use crate::layout::{Tensor, TensorMut};
 
-/// [`reference::fully_connected`](crate::kernels::reference::fully_connected)'s
+/// [`reference::fully_connected`](crate::kernels::reference::fully_connected())'s
 /// signature, checks and outputs, bit for bit. A row of a fully connected
 /// layer is a 1 × 1 convolution's pixel with the whole row as its depth,
 /// so with symmetric weights (a filter offset of 0, as every blob has) it
