@@ -2,6 +2,7 @@
 
 use crate::KernelError;
 use crate::kernels::reference::AddParams;
+use crate::kernels::reference::activation::table_index;
 
 /// The two inputs' values at the common scale ([`AddParams`]'
 /// `input1`/`input2` rescales of `(x + offset) << left_shift`) for every
@@ -26,9 +27,7 @@ impl<'p> AddTables<'p> {
     /// [`AddParams`]' sum of `a` and `b`, bit for bit.
     #[inline]
     pub(crate) fn apply(&self, a: i8, b: i8) -> i8 {
-        // `x as u8 ^ 0x80` is `x - i8::MIN`: the index of `x` in the tables,
-        // always below 256.
-        let at = |table: &[i32; 256], x: i8| table.get(usize::from(x.cast_unsigned() ^ 0x80)).copied().unwrap_or(0);
+        let at = |table: &[i32; 256], x: i8| table.get(table_index(x)).copied().unwrap_or(0);
         self.params.finish(at(&self.first, a).wrapping_add(at(&self.second, b)))
     }
 }

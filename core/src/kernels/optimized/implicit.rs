@@ -2,6 +2,7 @@
 //! a table.
 
 use crate::KernelError;
+use crate::kernels::reference::Lut;
 use crate::kernels::reference::implicit::{ImplicitQueryParams, implicit_query_mapped};
 use crate::layout::{Tensor, TensorMut};
 
@@ -20,10 +21,8 @@ pub fn implicit_query(
     for (slot, v) in table.iter_mut().zip(i8::MIN..=i8::MAX) {
         *slot = params.latent(v);
     }
-    // `v as u8 ^ 0x80` is `v - i8::MIN`, below 256.
-    implicit_query_mapped(input, params, output, |v| {
-        table.get(usize::from(v.cast_unsigned() ^ 0x80)).copied().unwrap_or(0)
-    })
+    let table = Lut::from_table(table);
+    implicit_query_mapped(input, params, output, |v| table.lookup(v))
 }
 
 #[cfg(test)]

@@ -34,6 +34,13 @@ pub struct Lut {
     table: [i8; 256],
 }
 
+/// Where the entry of int8 `x` sits in a 256-entry table indexed from
+/// `i8::MIN`: `x - i8::MIN`, always below 256.
+#[must_use]
+pub(crate) const fn table_index(x: i8) -> usize {
+    (x.cast_unsigned() ^ 0x80) as usize
+}
+
 /// Quantisation of a table's input and output.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LutQuant {
@@ -95,9 +102,8 @@ impl Lut {
     /// The output for one input.
     #[must_use]
     pub fn lookup(&self, x: i8) -> i8 {
-        let index = usize::from(x.cast_unsigned() ^ 0x80);
         #[expect(clippy::indexing_slicing, reason = "a u8 always indexes a 256-entry array")]
-        self.table[index]
+        self.table[table_index(x)]
     }
 
     /// `out[i] = table[x[i]]`.
