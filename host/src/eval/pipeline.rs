@@ -262,19 +262,21 @@ pub fn load_float(name: &str, path: &Path) -> Result<FloatNet, String> {
 
 /// The known descriptions whose parameters are exactly the tensors of the
 /// checkpoint at `path`, names and shapes (empty when none is, or the file
-/// does not read).
+/// does not read). The file is read once; each description's parameters
+/// are only built, not loaded.
 #[must_use]
 pub fn models_of_checkpoint(path: &Path) -> Vec<&'static str> {
     let Ok(tensors) = candle_core::safetensors::load(path, &Device::Cpu) else { return Vec::new() };
-    inspect::MODEL_NAMES
-        .iter()
-        .filter(|&&name| {
-            inspect::arch_by_name(name)
-                .and_then(|arch| FloatNet::load(arch, path, &Device::Cpu).ok())
-                .is_some_and(|(_, varmap)| varmap.all_vars().len() == tensors.len())
-        })
-        .copied()
-        .collect()
+    let fits = |arch: &Arch| {
+        let varmap = candle_nn::VarMap::new();
+        if FloatNet::new(arch, &varmap, 0, &Device::Cpu).is_err() {
+            return false;
+        }
+        let Ok(vars) = varmap.data().lock() else { return false };
+        vars.len() == tensors.len()
+            && vars.iter().all(|(name, var)| tensors.get(name).is_some_and(|t| t.dims() == var.dims()))
+    };
+    inspect::MODEL_NAMES.iter().filter(|&&name| inspect::arch_by_name(name).is_some_and(fits)).copied().collect()
 }
 
 /// The known description a blob (`what`, for the messages) was exported
