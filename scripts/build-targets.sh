@@ -3,15 +3,21 @@
 # and the QEMU firmware for both embedded targets, the two real-board crates,
 # and the fuzz targets. Each has a target directory of its own and is mostly
 # one long single-threaded stretch (fat LTO, one codegen unit, nine fuzz
-# binaries linked one after another), so test-all.sh runs this in the
+# binaries linked one after another), so test-all.sh runs them in the
 # background at the lowest priority, in the core time rustdoc and the host
-# build and tests leave idle. Runs alone too.
+# build and tests leave idle.
 #
-# Two lanes run side by side, each one step after another: the QEMU
-# firmware, and the real boards then the fuzz targets. After the host tests
-# the background has the machine to itself, and one lane left a core idle
-# through every single-threaded link: the cold run's last 247 s were this
-# script alone. Each lane's log is shown when both are done.
+# They are two lanes, each one step after another:
+#
+#   firmware   the QEMU firmware (all the QEMU tests need)
+#   boards     the real boards, then the fuzz targets
+#
+# `build-targets.sh LANE` builds one; with no argument both run side by side
+# and each one's log is shown when both are done (it runs alone so). After
+# the host tests the background had the machine to itself, and one lane left
+# a core idle through every single-threaded link: the cold run's last 247 s
+# were this script alone. test-all.sh starts the lanes as two jobs and runs
+# the QEMU tests as soon as the firmware lane is done, beside the other.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/linted.sh
@@ -67,6 +73,13 @@ boards_and_fuzz() {
     step "fuzz targets: build (nightly, sanitizers)"
     cargo +nightly fuzz build --fuzz-dir fuzz
 }
+
+case "${1:-}" in
+    firmware) qemu_firmware; exit ;;
+    boards) boards_and_fuzz; exit ;;
+    "") ;;
+    *) echo "usage: $0 [firmware|boards]" >&2; exit 2 ;;
+esac
 
 logs=$(mktemp -d)
 qemu_firmware >"$logs/firmware" 2>&1 &

@@ -17,26 +17,43 @@ step "format"
 cargo fmt --all --check
 cargo fmt --manifest-path fuzz/Cargo.toml --check
 
-# The embedded, real-board and fuzz builds (scripts/build-targets.sh) run in
+# The embedded, real-board and fuzz builds (scripts/build-targets.sh, two
+# lanes: the QEMU firmware; the real boards, then the fuzz targets) run in
 # the background beside rustdoc and the host build and tests, at the lowest
 # priority: the host build and tests are the longest chain, and they leave a
 # core idle for long stretches (candle-core and the host crate compiling
 # alone, single-threaded tests), which the background fills. At equal
 # priority the two fought for the cores and the cold run took 900 s, little
-# better than one after the other. Its log (times from its own start) is
-# shown, and its result checked, after the host tests; if a step here fails
-# first, the exit trap stops it.
-step "background: embedded core and firmware, real boards, fuzz build (log below, after the host tests)"
-targets_log=$(mktemp)
-# Job control gives the job a process group of its own, for the trap's kill,
-# inside this session: a session of its own (setsid) would also be a
+# better than one after the other. Each lane is a job of its own, so that
+# the QEMU tests start as soon as the firmware lane is done, beside the
+# other lane's single-threaded links. Each lane's log (times from its own
+# start) is shown, and its result checked, when the step that needs it
+# comes; if a step here fails first, the exit trap stops both.
+step "background: embedded core and firmware, real boards, fuzz build (logs below, after the host tests)"
+declare -A lane_pid lane_log
+# Job control gives each job a process group of its own, for the trap's
+# kill, inside this session: a session of its own (setsid) would also be a
 # scheduler autogroup of its own where autogroups are on (as on the 2-core
 # machine), which gets an equal share of the cores whatever its nice value.
 set -m
-nice -n 19 bash scripts/build-targets.sh </dev/null >"$targets_log" 2>&1 &
-targets_pid=$!
+for lane in firmware boards; do
+    lane_log[$lane]=$(mktemp)
+    nice -n 19 bash scripts/build-targets.sh "$lane" </dev/null >"${lane_log[$lane]}" 2>&1 &
+    lane_pid[$lane]=$!
+done
 set +m
-trap 'kill -- -"$targets_pid" 2>/dev/null || true' EXIT
+trap 'for pid in "${lane_pid[@]}"; do kill -- -"$pid" 2>/dev/null || true; done' EXIT
+# Waits for a lane, shows its log and fails the run if the lane failed.
+wait_lane() {
+    local rc=0
+    wait "${lane_pid[$1]}" || rc=$?
+    sed 's/^/    | /' "${lane_log[$1]}"
+    rm -f "${lane_log[$1]}"
+    if [ "$rc" != 0 ]; then
+        echo "background lane $1 FAILED (exit $rc): the log above says which step"
+        exit 1
+    fi
+}
 
 step "rustdoc"
 RUSTDOCFLAGS="-D warnings" cargo doc --locked --workspace --no-deps
@@ -44,21 +61,17 @@ RUSTDOCFLAGS="-D warnings" cargo doc --locked --workspace --no-deps
 step "host: build with clippy (all crates, tests and bins), then tests (unit, property, conformance, blob, int8-vs-float parity; figures shown)"
 linted cargo test --locked --workspace --exclude orbpose-tests -- --show-output
 
-step "background builds: waiting, then their log"
-targets_rc=0
-wait "$targets_pid" || targets_rc=$?
-sed 's/^/    | /' "$targets_log"
-rm -f "$targets_log"
-if [ "$targets_rc" != 0 ]; then
-    echo "background builds FAILED (exit $targets_rc): the log above says which"
-    exit 1
-fi
+step "background: QEMU firmware lane: waiting, then its log"
+wait_lane firmware
 
 step "tests: host-vs-QEMU parity (prints each board's instruction count)"
 # --workspace keeps the feature set of the step above (core's dev-dependencies
 # turn on getrandom's std, which candle and the host crate see); `-p
 # orbpose-tests` alone resolves features afresh and rebuilds them (~110 s).
 linted cargo test --locked --workspace --test qemu --test report -- --nocapture
+
+step "background: real boards and fuzz build lane: waiting, then its log"
+wait_lane boards
 
 step "fuzz (${fuzz_seconds}s per target)"
 # Seed the blob target with a real exported blob, truncated and bit-flipped.
