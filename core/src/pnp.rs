@@ -25,12 +25,13 @@
 //!
 //! The arithmetic is on [`nalgebra`]'s fixed-size matrices: no heap, every
 //! loop bounded by the input length or a configured count (the
-//! eigensolvers' too). RANSAC's hypotheses (a minimal EPnP each), their
-//! inlier counts and all but the last of its refinement steps are `f32`,
-//! which the Cortex-M7's FPU runs in hardware; the final EPnP on the
-//! consensus set, the last refinement step and the reported residuals are
-//! `f64`, so the pose is as accurate as an all-`f64` solve. [`epnp`] and
-//! [`refine`] are `f64` throughout.
+//! eigensolvers' too). [`ransac`] is `f32` throughout (its hypotheses, a
+//! minimal EPnP each, their inlier counts, the EPnP on the consensus set,
+//! the refinement and the reported residual), which the Cortex-M7's
+//! single-precision FPU runs in hardware; on noisy data its pose lands
+//! within 1e-5 (rad, and of the depth) of ten `f64` Gauss–Newton steps from
+//! an `f64` EPnP (a unit test). [`epnp`] and [`refine`] are `f64`
+//! throughout.
 //! Inputs are validated once at the entry points; degenerate geometry, and
 //! an `f32` hypothesis that overflows, are error values, never a panic.
 
@@ -103,8 +104,8 @@ pub const MAX_SAMPLE: usize = 8;
 type Vec12<T> = SVector<T, 12>;
 type Mat12<T> = SMatrix<T, 12, 12>;
 
-/// The two precisions the solver runs in: `f32` for RANSAC's hypotheses,
-/// `f64` for the final solve and the refinement.
+/// The two precisions the solver runs in: `f32` for [`ransac`], `f64` for
+/// [`epnp`] and [`refine`].
 trait Real: RealField + Copy {
     /// A `β` Gauss–Newton step shorter than this ends it.
     const TINY_STEP: Self;
@@ -650,9 +651,6 @@ fn mark<T: Real>(
     count
 }
 
-/// Refinement steps of [`ransac`] in `f64`, after the others in `f32`.
-const POLISH_STEPS: u32 = 1;
-
 /// Robust PnP: RANSAC over minimal EPnP samples, then EPnP and
 /// Gauss–Newton on the largest consensus set (see the
 /// [module docs](self)). `inliers` (one flag per correspondence) receives
@@ -671,7 +669,6 @@ pub fn ransac(
     inliers: &mut [bool],
 ) -> Result<PnpSolution, PnpError> {
     check(points)?;
-    let k = Intrinsics::<f64>::new(camera)?;
     let k32 = Intrinsics::<f32>::new(camera)?;
     if inliers.len() != points.len() {
         return Err(PnpError::BufferLength);
@@ -685,7 +682,6 @@ pub fn ransac(
     if !good {
         return Err(PnpError::BadConfig);
     }
-    let threshold2 = f64::from(config.threshold_px) * f64::from(config.threshold_px);
     let threshold2_f32 = config.threshold_px * config.threshold_px;
     let n = points.len();
     let mut rng = rand_pcg::Pcg32::seed_from_u64(config.seed);
@@ -719,30 +715,18 @@ pub fn ransac(
         return Err(PnpError::NoConsensus);
     };
     mark(&k32, points, &hypothesis, threshold2_f32, inliers);
-    let hypothesis = hypothesis.cast::<f64>();
-    let consensus = || marked::<f64>(points, inliers);
-    let cost_of = |t: &Transform<f64>| t.cost(&k, consensus()).0;
-    let start = epnp_points(&k, consensus()).unwrap_or(hypothesis);
+    let consensus = || marked::<f32>(points, inliers);
+    let cost_of = |t: &Transform<f32>| t.cost(&k32, consensus()).0;
+    let start = epnp_points(&k32, consensus()).unwrap_or(hypothesis);
     // Start from whichever fits the consensus set better.
-    let (start_cost, hypothesis_cost) = (cost_of(&start), cost_of(&hypothesis));
-    let (start, start_cost) =
-        if start_cost <= hypothesis_cost { (start, start_cost) } else { (hypothesis, hypothesis_cost) };
-    // All refinement steps but the last in f32, the last in f64; the f32
-    // ones are kept only if they lowered the f64 cost (they cannot where
-    // the start does not fit f32).
-    let polish = config.refine_iterations.min(POLISH_STEPS);
-    let coarse =
-        refine_points(&k32, marked::<f32>(points, inliers), start.cast::<f32>(), config.refine_iterations - polish)
-            .cast::<f64>();
-    let start = if cost_of(&coarse) < start_cost { coarse } else { start };
-    let refined = refine_points(&k, consensus(), start, polish);
-    let count = mark(&k, points, &refined, threshold2, inliers);
-    let consensus = || marked::<f64>(points, inliers);
-    let (cost, seen) = refined.cost(&k, consensus());
+    let start = if cost_of(&start) <= cost_of(&hypothesis) { start } else { hypothesis };
+    let refined = refine_points(&k32, consensus(), start, config.refine_iterations);
+    let count = mark(&k32, points, &refined, threshold2_f32, inliers);
+    let (cost, seen) = refined.cost(&k32, marked::<f32>(points, inliers));
     Ok(PnpSolution {
-        pose: refined.to_pose()?,
+        pose: refined.cast::<f64>().to_pose()?,
         inliers: count,
-        rms_px: libm::sqrt(cost / seen.max(1) as f64) as f32,
+        rms_px: libm::sqrtf(cost / seen.max(1) as f32),
         hypotheses: tried,
     })
 }
@@ -940,8 +924,8 @@ mod tests {
     #[test]
     fn ransac_reaches_the_f64_optimum() {
         // Pixel noise, every point within the threshold: RANSAC's consensus
-        // is every point, and its refinement (f32 steps, the last in f64)
-        // must land where ten f64 steps from EPnP land.
+        // is every point, and its f32 solve and refinement must land where
+        // ten f64 steps from f64 EPnP land.
         let pose = truth(0.35, -0.25, 0.6, [0.15, -0.1, 3.5]);
         let mut rng = rand_pcg::Pcg32::seed_from_u64(21);
         let noise: Vec<[f32; 2]> =
