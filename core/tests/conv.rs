@@ -19,6 +19,10 @@ enum Mode {
     Conv,
     /// `conv2d` by [`optimized::conv2d`].
     ConvOptimized,
+    /// `conv2d` by [`optimized::conv2d_im2col`] (what `optimized::conv2d`
+    /// runs on the DSP extension), here on the DSP instructions' Rust
+    /// definitions.
+    ConvIm2col,
     Depthwise,
     Transposed,
     /// `transpose_conv2d` by [`optimized::transpose_conv2d`].
@@ -54,7 +58,7 @@ fn axis(mode: Mode) -> impl Strategy<Value = (usize, usize, usize, usize, usize,
         .prop_flat_map(move |((input, window, stride, dilation), pad)| {
             let max_out = match mode {
                 // Last window starts inside the padded input.
-                Mode::Conv | Mode::ConvOptimized | Mode::Depthwise => (input - 1 + pad) / stride + 1,
+                Mode::Conv | Mode::ConvOptimized | Mode::ConvIm2col | Mode::Depthwise => (input - 1 + pad) / stride + 1,
                 // Up to input * stride + span - 1 - pad.
                 Mode::Transposed | Mode::TransposedOptimized => input * stride + window - 1 - pad,
             };
@@ -103,6 +107,16 @@ fn case(mode: Mode) -> impl Strategy<Value = Case> {
         })
 }
 
+/// A convolution of 24 to 70 input channels: windows up to and past
+/// `optimized::MAX_IM2COL_TAPS` (576, a 3 × 3 window of 64 channels) for
+/// `conv2d_im2col`, whose buffers the small cases above fill only in part.
+fn deep_case() -> impl Strategy<Value = Case> {
+    (case(Mode::Conv), 24usize..=70).prop_map(|(mut c, ic)| {
+        (c.input[3], c.filter[3]) = (ic, ic);
+        c
+    })
+}
+
 /// A pointwise convolution (1 × 1, stride 1, no padding), which the
 /// optimised kernel runs through its own loop: odd and even pixel and
 /// channel counts, input depths with and without a tail after whole words.
@@ -148,7 +162,7 @@ fn reference_acc(c: &Case, d: &Data4) -> Vec<i64> {
     let x = |b, y, xx, ch| i64::from(d.input[at(c.input, b, y, xx, ch)]) + i64::from(c.input_offset);
     let mut acc = vec![0i64; c.output.iter().product()];
     match c.mode {
-        Mode::Conv | Mode::ConvOptimized | Mode::Depthwise => {
+        Mode::Conv | Mode::ConvOptimized | Mode::ConvIm2col | Mode::Depthwise => {
             for b in 0..n {
                 for oy in 0..oh {
                     for ox in 0..ow {
@@ -224,6 +238,7 @@ fn run(c: &Case, d: &Data4, params: &ConvParams, out: &mut [i8]) -> Result<(), K
     match c.mode {
         Mode::Conv => conv2d(input, &weights, params, output),
         Mode::ConvOptimized => optimized::conv2d(input, &weights, params, output),
+        Mode::ConvIm2col => optimized::conv2d_im2col(input, &weights, params, output),
         Mode::Depthwise => depthwise_conv2d(input, &weights, params, output),
         Mode::Transposed => transpose_conv2d(input, &weights, params, output),
         Mode::TransposedOptimized => optimized::transpose_conv2d(input, &weights, params, output),
@@ -370,6 +385,25 @@ proptest! {
     }
 
     #[test]
+    fn im2col_conv2d_matches_reference(c in case(Mode::ConvIm2col)) {
+        check_against_reference(&c)?;
+    }
+
+    #[test]
+    fn im2col_conv2d_equals_the_reference_kernel(
+        c in case(Mode::Conv),
+        brk in proptest::option::of(breaks()),
+        offset in -1000i32..1000,
+    ) {
+        check_optimized_equals_reference(c, Mode::ConvIm2col, brk, offset)?;
+    }
+
+    #[test]
+    fn im2col_conv2d_of_deep_windows_matches_reference(c in deep_case()) {
+        check_against_reference(&Case { mode: Mode::ConvIm2col, ..c })?;
+    }
+
+    #[test]
     fn optimized_pointwise_conv2d_matches_reference(c in pointwise_case()) {
         check_against_reference(&Case { mode: Mode::ConvOptimized, ..c })?;
     }
@@ -419,6 +453,7 @@ proptest! {
         c in prop_oneof![
             case(Mode::Conv),
             case(Mode::ConvOptimized),
+            case(Mode::ConvIm2col),
             case(Mode::Depthwise),
             case(Mode::Transposed),
             case(Mode::TransposedOptimized),
@@ -444,7 +479,7 @@ fn accumulator_depth_is_bounded() {
         requant: Requantization::PerTensor(orbpose_core::Requant::IDENTITY),
     };
     let params = ConvParams::new(Geometry::UNIT, 128, 0);
-    for kernel in [conv2d, optimized::conv2d] {
+    for kernel in [conv2d, optimized::conv2d, optimized::conv2d_im2col] {
         let r = kernel(
             Tensor::new(Shape::new(1, 64, 64, 17), &input).unwrap(),
             &weights,

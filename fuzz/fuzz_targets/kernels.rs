@@ -153,15 +153,17 @@ fn run(input: &Input) -> Result<(), KernelError> {
                     _ => k::transpose_conv2d(t, &weights, &params, out),
                 }
             });
-            // The optimised kernels the executor runs give the reference's
-            // result: the same error, or the same bytes.
+            // The optimised kernels the executor runs (and the packed
+            // windows `conv2d` runs on the DSP extension, here on the
+            // instructions' Rust definitions) give the reference's result:
+            // the same error, or the same bytes.
             use orbpose_core::kernels::optimized;
-            let pair: Option<(ConvKernel, ConvKernel)> = match input.op {
-                Op::Conv => Some((k::conv2d, optimized::conv2d)),
-                Op::Transposed => Some((k::transpose_conv2d, optimized::transpose_conv2d)),
-                _ => None,
+            let pairs: &[(ConvKernel, ConvKernel)] = match input.op {
+                Op::Conv => &[(k::conv2d, optimized::conv2d), (k::conv2d, optimized::conv2d_im2col)],
+                Op::Transposed => &[(k::transpose_conv2d, optimized::transpose_conv2d)],
+                _ => &[],
             };
-            if let Some((reference_kernel, optimized_kernel)) = pair {
+            for &(reference_kernel, optimized_kernel) in pairs {
                 let (mut reference, mut optimized) = (vec![0x5a_i8; len(os)], vec![0x5a_i8; len(os)]);
                 let expected =
                     TensorMut::new(os, &mut reference).and_then(|out| reference_kernel(t, &weights, &params, out));

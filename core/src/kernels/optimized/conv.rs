@@ -2,8 +2,9 @@
 //! pixel instead of once per tap and output channel.
 
 use crate::KernelError;
+use crate::kernels::Axis;
 use crate::kernels::reference::conv::{ConvParams, ConvWeights, Direction, check_dense};
-use crate::layout::{Tensor, TensorMut};
+use crate::layout::{Shape, Tensor, TensorMut};
 use crate::quant::{self, ChannelParams};
 
 // The dot products: on the DSP extension where the firmware turns it on,
@@ -36,21 +37,48 @@ pub fn conv2d(
     input: Tensor<'_>,
     weights: &ConvWeights<'_>,
     params: &ConvParams,
+    output: TensorMut<'_>,
+) -> Result<(), KernelError> {
+    let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Forward)?;
+    // On the DSP extension, any window that fits the packed buffer but a
+    // pointwise layer of fewer than `PACKED_POINTWISE` input × output
+    // channels (its own loop below does those better).
+    #[cfg(all(feature = "arm-dsp", target_arch = "arm"))]
+    {
+        let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
+        if let Some(pad) = im2col_pad(weights, params)
+            && (!is_pointwise(is, fs, os, (&ay, &ax)) || is.c * os.c >= PACKED_POINTWISE)
+        {
+            return im2col(input, weights, params, output, (&ay, &ax), &channels, pad);
+        }
+    }
+    windowed(input, weights, params, output, (ay, ax), channels)
+}
+
+/// One input pixel per output pixel, in order: 1 × 1, stride 1, no padding.
+fn is_pointwise(is: Shape, fs: Shape, os: Shape, (ay, ax): (&Axis, &Axis)) -> bool {
+    (fs.h, fs.w, ay.stride, ax.stride, ay.pad, ax.pad, os.h, os.w) == (1, 1, 1, 1, 0, 0, is.h, is.w)
+}
+
+/// [`conv2d`]'s windowed loops, after its checks.
+fn windowed(
+    input: Tensor<'_>,
+    weights: &ConvWeights<'_>,
+    params: &ConvParams,
     mut output: TensorMut<'_>,
+    (ay, ax): (Axis, Axis),
+    channels: ChannelParams<'_>,
 ) -> Result<(), KernelError> {
     let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
-    let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Forward)?;
     // A window cut into more runs than a `Window` holds (a kernel of more
     // than MAX_RUNS rows, or a dilated one of more than MAX_RUNS taps)
     // takes the reference kernel; no description has one (tested below).
     if forward_runs(fs.h, fs.w, ax.dilation) > MAX_RUNS {
         return crate::kernels::reference::conv2d(input, weights, params, output);
     }
-    // A pointwise layer: one input pixel per output pixel, in order.
-    if (fs.h, fs.w, ay.stride, ax.stride, ay.pad, ax.pad, os.h, os.w) == (1, 1, 1, 1, 0, 0, is.h, is.w) {
+    if is_pointwise(is, fs, os, (&ay, &ax)) {
         return pointwise(input.data(), is.c, weights, &channels, params, output.data_mut(), os.c);
     }
-
     let ic = is.c;
     let (row_len, filter_row_len) = (is.w * ic, fs.w * ic);
     let mut pixels = output.data_mut().chunks_exact_mut(os.c);
@@ -95,6 +123,211 @@ pub fn conv2d(
     Ok(())
 }
 
+/// Most taps (filter rows × columns × input channels) of a window that
+/// [`conv2d_im2col`] packs; a larger window takes [`conv2d`]'s windowed
+/// loops. The widest shipped window (3 × 3 × 64 channels) sets it (tested
+/// below); the two pixels' bytes and their packed lanes take
+/// `6 × MAX_IM2COL_TAPS` bytes of stack.
+pub const MAX_IM2COL_TAPS: usize = 576;
+
+/// Input × output channels from which a pointwise layer on the DSP
+/// extension runs [`conv2d_im2col`] rather than its own loop: measured on
+/// the M7 over the shipped pose network's nineteen pointwise layers, the
+/// packed loop took fewer instructions for every layer at or above it (32 ×
+/// 32 channels: level) and more for every layer below (32 × 16 and 18 × 32:
+/// 3 % and 6 % more; 3 × 32, 32 × 3 and 32 × 1: 16 to 96 % more, where the
+/// packing is most of the work).
+#[cfg(all(feature = "arm-dsp", target_arch = "arm"))]
+const PACKED_POINTWISE: usize = 1024;
+
+/// 2-D convolution through a packed window per output pixel pair
+/// (CMSIS-NN's im2col): [`conv2d`]'s signature, checks and outputs, bit for
+/// bit, and what `conv2d` runs where the `arm-dsp` feature is on, for every
+/// layer but a pointwise one of fewer than `PACKED_POINTWISE` (1,024) input
+/// × output channels (elsewhere its lane arithmetic is the Arm definitions
+/// in Rust, which the tests run).
+///
+/// For two neighbouring output pixels, the window's bytes (filter order:
+/// rows, columns, channels; a tap outside the input reads the input zero
+/// point, `-input_offset`, so that it adds 0, as the reference's skipped
+/// taps do) are gathered once and widened once into 16-bit lanes with the
+/// offset added ([`dsp::pack2`](super::dsp::pack2)); every output channel
+/// pair then takes one contiguous dot product over the whole window with
+/// its two filter rows ([`dsp::dot2x2_packed`](super::dsp::dot2x2_packed)),
+/// where the windowed loops widen every input byte again for each channel
+/// pair and set up each of the window's runs apart. A window's last
+/// `taps % 4` bytes are one short loop; an odd last pixel or channel is
+/// computed as a pair with itself. Taps outside the input are multiplied
+/// (by 0) rather than skipped, so the edges do a full window's work. A
+/// window of more than [`MAX_IM2COL_TAPS`], or an input offset whose
+/// negation is not an int8 (no blob has one), takes [`conv2d`]'s other
+/// loops. On the M7 it took the shipped pose network 84.5 → 67.9 M
+/// instructions (the 3 × 3 layers 2.4–2.5 → 1.7–1.8 a MAC), the VIPE
+/// frame's two networks 277.9 → 219.9 M.
+pub fn conv2d_im2col(
+    input: Tensor<'_>,
+    weights: &ConvWeights<'_>,
+    params: &ConvParams,
+    output: TensorMut<'_>,
+) -> Result<(), KernelError> {
+    let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Forward)?;
+    match im2col_pad(weights, params) {
+        Some(pad) => im2col(input, weights, params, output, (&ay, &ax), &channels, pad),
+        None => conv2d(input, weights, params, output),
+    }
+}
+
+/// The byte a tap outside the input reads in [`conv2d_im2col`] (the input
+/// zero point), or `None` where it takes the other loops.
+fn im2col_pad(weights: &ConvWeights<'_>, params: &ConvParams) -> Option<i8> {
+    let pad = i8::try_from(-params.input_offset).ok()?;
+    (weights.filter.shape().item_len() <= MAX_IM2COL_TAPS).then_some(pad)
+}
+
+/// [`conv2d_im2col`] after its checks.
+fn im2col(
+    input: Tensor<'_>,
+    weights: &ConvWeights<'_>,
+    params: &ConvParams,
+    mut output: TensorMut<'_>,
+    axes: (&Axis, &Axis),
+    channels: &ChannelParams<'_>,
+    pad: i8,
+) -> Result<(), KernelError> {
+    use super::dsp::{dot2x2_packed, pack2};
+
+    let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
+    let (offset, taps) = (params.input_offset, fs.item_len());
+    let whole = taps - taps % 4;
+    let finish = |acc: i32, bias: i32, requant| {
+        quant::finish(acc.wrapping_add(bias), requant, params.output_offset, params.activation)
+    };
+    let mut raw = [[0i8; MAX_IM2COL_TAPS]; 2];
+    let mut packed = [0u32; MAX_IM2COL_TAPS];
+    // Four words (two lanes each) per four taps: both pixels' even and odd
+    // bytes.
+    let xy = packed.get_mut(..whole).ok_or(KernelError::LengthMismatch)?;
+    let geometry = Gather { height: is.h, width: is.w, channels: is.c, rows: fs.h, cols: fs.w, pad };
+    let pointwise = is_pointwise(is, fs, os, axes);
+    let mut pixels = output.data_mut().chunks_exact_mut(os.c);
+    // Extents are at least 1 (`Shape::elements`), so no chunk length is 0.
+    for image in input.data().chunks_exact(is.h * is.w * is.c) {
+        for oy in 0..os.h {
+            let mut ox = 0;
+            while ox < os.w {
+                let paired = ox + 1 < os.w;
+                let (x, y): (&[i8], &[i8]) = if pointwise {
+                    // The window is the pixel itself.
+                    let at = (oy * is.w + ox) * taps;
+                    let x = run(image, at, taps)?;
+                    (x, if paired { run(image, at + taps, taps)? } else { x })
+                } else {
+                    let [x, y] = &mut raw;
+                    let x = x.get_mut(..taps).ok_or(KernelError::LengthMismatch)?;
+                    let y = y.get_mut(..taps).ok_or(KernelError::LengthMismatch)?;
+                    geometry.window(x, image, axes, (oy, ox))?;
+                    if paired {
+                        geometry.window(y, image, axes, (oy, ox + 1))?;
+                    } else {
+                        y.copy_from_slice(x);
+                    }
+                    (x, y)
+                };
+                let ((xw, xt), (yw, yt)) = (x.split_at(whole), y.split_at(whole));
+                pack2(xw, yw, offset, xy);
+                let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
+                let mut out2 = if paired { pixels.next() } else { None };
+                let mut filters = weights.filter.data().chunks_exact(taps);
+                let mut params_of = channels.iter();
+                let mut o = 0;
+                while let (Some(f), Some((bias, requant))) = (filters.next(), params_of.next()) {
+                    let second = filters.next().zip(params_of.next());
+                    let (g, (bias2, requant2)) = second.unwrap_or((f, (bias, requant)));
+                    let [mut s, mut t, mut u, mut z] = dot2x2_packed(xy, f, g);
+                    // The last `taps % 4` bytes, one product at a time.
+                    let (ft, gt) = (f.get(whole..).unwrap_or_default(), g.get(whole..).unwrap_or_default());
+                    for ((&a, &b), (&c, &d)) in xt.iter().zip(yt).zip(ft.iter().zip(gt)) {
+                        let (a, b, c, d) = (i32::from(a) + offset, i32::from(b) + offset, i32::from(c), i32::from(d));
+                        s = s.wrapping_add(a * c);
+                        t = t.wrapping_add(a * d);
+                        u = u.wrapping_add(b * c);
+                        z = z.wrapping_add(b * d);
+                    }
+                    set(out, o, finish(s, bias, requant))?;
+                    if let Some(out2) = out2.as_deref_mut() {
+                        set(out2, o, finish(u, bias, requant))?;
+                    }
+                    if second.is_some() {
+                        set(out, o + 1, finish(t, bias2, requant2))?;
+                        if let Some(out2) = out2.as_deref_mut() {
+                            set(out2, o + 1, finish(z, bias2, requant2))?;
+                        }
+                    }
+                    o += 2;
+                }
+                ox += if paired { 2 } else { 1 };
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `pixel[o] = value`, or a [`KernelError::LengthMismatch`] (unreachable:
+/// the checks matched the lengths).
+#[inline]
+fn set(pixel: &mut [i8], o: usize, value: i8) -> Result<(), KernelError> {
+    *pixel.get_mut(o).ok_or(KernelError::LengthMismatch)? = value;
+    Ok(())
+}
+
+/// How [`conv2d_im2col`] gathers an output pixel's window from an NHWC
+/// image.
+struct Gather {
+    height: usize,
+    width: usize,
+    channels: usize,
+    rows: usize,
+    cols: usize,
+    pad: i8,
+}
+
+impl Gather {
+    /// The window of output pixel `(oy, ox)` into `raw` (`rows × cols ×
+    /// channels` bytes, filter order): each filter row's taps inside the
+    /// image copied from it, the rest `pad`.
+    fn window(
+        &self,
+        raw: &mut [i8],
+        image: &[i8],
+        (ay, ax): (&Axis, &Axis),
+        (oy, ox): (usize, usize),
+    ) -> Result<(), KernelError> {
+        let (rows, cols) = (ay.forward_taps(oy, self.height), ax.forward_taps(ox, self.width));
+        if rows.len() < self.rows || cols.len() < self.cols {
+            raw.fill(self.pad);
+        }
+        let (c, row_len) = (self.channels, self.cols * self.channels);
+        let (first, count) = (cols.start, cols.len());
+        for ky in rows {
+            let iy = (oy * ay.stride + ky * ay.dilation).saturating_sub(ay.pad);
+            let ix = (ox * ax.stride + first * ax.dilation).saturating_sub(ax.pad);
+            let at = |ix: usize| (iy * self.width + ix) * c;
+            let dst = ky * row_len + first * c;
+            if ax.dilation == 1 {
+                let src = run(image, at(ix), count * c)?;
+                raw.get_mut(dst..dst + count * c).ok_or(KernelError::LengthMismatch)?.copy_from_slice(src);
+            } else {
+                for i in 0..count {
+                    let src = run(image, at(ix + i * ax.dilation), c)?;
+                    let d = dst + i * c;
+                    raw.get_mut(d..d + c).ok_or(KernelError::LengthMismatch)?.copy_from_slice(src);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A pointwise convolution (1 × 1, stride 1, no padding) of the pixels
 /// of `input` (`in_channels` each) into those of `out` (`out_channels`
 /// each): a product of the pixel matrix by the filter matrix. Output
@@ -119,10 +352,6 @@ fn pointwise(
     };
     // `check_dense` has matched the lengths: one filter of `ic` bytes per
     // output channel, as many output pixels as input pixels.
-    let set = |pixel: &mut [i8], o: usize, value: i8| -> Result<(), KernelError> {
-        *pixel.get_mut(o).ok_or(KernelError::LengthMismatch)? = value;
-        Ok(())
-    };
     let mut filters = weights.filter.data().chunks_exact(ic);
     let mut params_of = channels.iter();
     let mut o = 0;
@@ -389,5 +618,22 @@ mod tests {
                 assert!(runs <= MAX_RUNS, "{}: {:?} needs {runs} runs", arch.name(), layer.op);
             }
         }
+    }
+
+    /// Every shipped description's convolution window fits the packed
+    /// buffer of `conv2d_im2col` (the widest: VIPE's), so none takes the
+    /// windowed loops on the DSP extension.
+    #[test]
+    fn every_description_fits_the_im2col_buffer() {
+        let mut widest = 0;
+        for arch in &KNOWN {
+            for layer in arch.layers() {
+                let (Op::Conv2d { kernel, .. }, Some(&input)) = (layer.op, layer.inputs().first()) else { continue };
+                let taps = usize::from(kernel).pow(2) * arch.shape(input).c;
+                assert!(taps <= MAX_IM2COL_TAPS, "{}: {:?} has {taps} taps", arch.name(), layer.op);
+                widest = widest.max(taps);
+            }
+        }
+        assert_eq!(widest, MAX_IM2COL_TAPS, "the buffer is larger than any window");
     }
 }

@@ -8,7 +8,9 @@
 //! The firmware of a DSP-capable core turns this on with the `arm-dsp`
 //! feature (rustc gives no stable `target_feature` for it), and
 //! [`conv2d`](super::conv2d) and [`transpose_conv2d`](super::transpose_conv2d)
-//! then run [`dot`], [`dot2`] and [`dot2x2`] from here. Built for any other target,
+//! then run [`dot`], [`dot2`] and [`dot2x2`] from here, and `conv2d` its
+//! packed windows ([`super::conv2d_im2col`]: [`pack2`] and
+//! [`dot2x2_packed`], the one loop here in `asm!`). Built for any other target,
 //! the four instructions are their definitions in the Arm Architecture
 //! Reference Manual written in Rust, so the host's property tests (below)
 //! run the same lane arithmetic the board does; the QEMU runs, bit-exact
@@ -103,6 +105,56 @@ pub fn dot2x2(a: &[i8], b: &[i8], a_offset: i32, w: &[i8], v: &[i8]) -> [i32; 4]
 
 /// Four bytes as one little-endian word (one `ldr`; the M7 loads unaligned
 /// words).
+/// Packs two output pixels' windows (`x`, `y`: the same number of bytes,
+/// a multiple of 4; a shorter one or a shorter `out` stops it early) for
+/// [`dot2x2_packed`]: per 4 input bytes, 4 words of two 16-bit lanes each,
+/// every byte with `a_offset` added (`sxtab16`): `x`'s bytes 0 and 2, its
+/// bytes 1 and 3, then `y`'s the same. CMSIS-NN's im2col does the same
+/// widening once per output pixel instead of once per output channel.
+#[inline]
+pub fn pack2(x: &[i8], y: &[i8], a_offset: i32, out: &mut [u32]) {
+    let offset = lanes_of(a_offset);
+    for ((x, y), o) in x.as_chunks::<4>().0.iter().zip(y.as_chunks::<4>().0).zip(out.as_chunks_mut::<4>().0) {
+        let (x, y) = (word(x), word(y));
+        *o = [sxtab16(offset, x), sxtab16_ror8(offset, x), sxtab16(offset, y), sxtab16_ror8(offset, y)];
+    }
+}
+
+/// The four dot products of two packed windows ([`pack2`]'s `xy`) with two
+/// filter rows `w` and `v`, over as many whole words as all three hold
+/// (4 words of `xy` per 4 filter bytes; a filter's last `len % 4` bytes are
+/// the caller's): `[x·w, x·v, y·w, y·v]`.
+///
+/// On the M7 the loop is hand-scheduled (`asm!`): 19 instructions for 16
+/// MACs, in the 12 registers inline assembly may use (r6 and r7 are the
+/// compiler's), by loading the first pixel's two words again for the second
+/// filter rather than holding them (the compiler's own schedule of the
+/// same loop held them and spilled three accumulators: 26). Elsewhere it is
+/// the same arithmetic in Rust.
+#[inline(always)]
+#[must_use]
+pub fn dot2x2_packed(xy: &[u32], w: &[i8], v: &[i8]) -> [i32; 4] {
+    let steps = (xy.len() / 4).min(w.len() / 4).min(v.len() / 4);
+    #[cfg(all(feature = "arm-dsp", target_arch = "arm"))]
+    {
+        arm::dot2x2_packed(xy, w, v, steps)
+    }
+    #[cfg(not(all(feature = "arm-dsp", target_arch = "arm")))]
+    {
+        let (mut s, mut t, mut u, mut z) = (0i32, 0i32, 0i32, 0i32);
+        let (xy, w, v) = (xy.as_chunks::<4>().0, w.as_chunks::<4>().0, v.as_chunks::<4>().0);
+        for (&[xe, xo, ye, yo], (f, g)) in xy.iter().zip(w.iter().zip(v)).take(steps) {
+            let (f, g) = (word(f), word(g));
+            let (fe, fo, ge, go) = (sxtb16(f), sxtb16_ror8(f), sxtb16(g), sxtb16_ror8(g));
+            s = smlad(xo, fo, smlad(xe, fe, s));
+            u = smlad(yo, fo, smlad(ye, fe, u));
+            t = smlad(xo, go, smlad(xe, ge, t));
+            z = smlad(yo, go, smlad(ye, ge, z));
+        }
+        [s, t, u, z]
+    }
+}
+
 #[inline]
 fn word(bytes: &[i8; 4]) -> u32 {
     u32::from_le_bytes(bytes.map(i8::cast_unsigned))
@@ -166,6 +218,63 @@ mod arm {
     }
 
     /// `smlad d, a, b, acc`.
+    /// [`super::dot2x2_packed`]'s loop over its first `steps` steps (each 4
+    /// words of `xy`, 4 bytes of `w` and of `v`, all in bounds: the caller's
+    /// `steps` is at most each length over 4).
+    #[inline(always)]
+    pub fn dot2x2_packed(xy: &[u32], w: &[i8], v: &[i8], steps: usize) -> [i32; 4] {
+        let (mut s, mut t, mut u, mut z) = (0i32, 0i32, 0i32, 0i32);
+        if steps == 0 || xy.len() < 4 * steps || w.len() < 4 * steps || v.len() < 4 * steps {
+            return [s, t, u, z];
+        }
+        // SAFETY: the loop runs `steps` (> 0) times and reads 16 bytes of
+        // `xy` (word-aligned: `u32`s; `ldrd` needs it) and 4 of `w` and of
+        // `v` a step, from their starts: `4 * steps` words and bytes, which
+        // the check above keeps within each slice. Word loads of `w` and `v`
+        // may be unaligned, which the M7 does for normal memory (as the
+        // other loops here, which the compiler emits as `ldr`). It writes no
+        // memory and no stack, and clobbers only its own operands and the
+        // flags.
+        unsafe {
+            asm!(
+                "2:",
+                "ldr {c}, [{f}], #4",
+                "ldrd {a}, {b}, [{xy}]",
+                "sxtb16 {d}, {c}",
+                "sxtb16 {c}, {c}, ror #8",
+                "smlad {s}, {a}, {d}, {s}",
+                "smlad {s}, {b}, {c}, {s}",
+                "ldrd {a}, {b}, [{xy}, #8]",
+                "smlad {u}, {a}, {d}, {u}",
+                "smlad {u}, {b}, {c}, {u}",
+                "ldr {c}, [{g}], #4",
+                "sxtb16 {d}, {c}",
+                "sxtb16 {c}, {c}, ror #8",
+                "smlad {z}, {a}, {d}, {z}",
+                "smlad {z}, {b}, {c}, {z}",
+                "ldrd {a}, {b}, [{xy}], #16",
+                "smlad {t}, {a}, {d}, {t}",
+                "smlad {t}, {b}, {c}, {t}",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                xy = inout(reg) xy.as_ptr() => _,
+                f = inout(reg) w.as_ptr() => _,
+                g = inout(reg) v.as_ptr() => _,
+                n = inout(reg) steps => _,
+                s = inout(reg) s,
+                t = inout(reg) t,
+                u = inout(reg) u,
+                z = inout(reg) z,
+                a = out(reg) _,
+                b = out(reg) _,
+                c = out(reg) _,
+                d = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        [s, t, u, z]
+    }
+
     #[inline(always)]
     pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
         let d: i32;
@@ -281,6 +390,25 @@ mod tests {
             let n = a.len().min(b.len()).min(w.len()).min(v.len());
             let single = |x: &[i8], f: &[i8]| super::super::dot::dot(&x[..n], offset, &f[..n]);
             prop_assert_eq!(packed, [single(a, w), single(a, v), single(b, w), single(b, v)]);
+        }
+
+        /// Two windows packed once, then dotted with two filters, give the
+        /// four dot products over their whole words; filters longer than
+        /// the windows stop at the windows' end.
+        #[test]
+        fn packed_windows_give_the_four_dot_products(
+            words in 0usize..12,
+            extra in 0usize..6,
+            runs in proptest::collection::vec(proptest::collection::vec(any::<i8>(), 48 + 6), 4),
+            offset in -127i32..=128,
+        ) {
+            let n = 4 * words;
+            let (a, b) = (&runs[0][..n], &runs[1][..n]);
+            let (w, v) = (&runs[2][..n + extra], &runs[3][..n + extra]);
+            let mut xy = [0u32; 48];
+            super::pack2(a, b, offset, &mut xy[..n]);
+            let single = |x: &[i8], f: &[i8]| super::super::dot::dot(x, offset, &f[..n]);
+            prop_assert_eq!(super::dot2x2_packed(&xy[..n], w, v), [single(a, w), single(a, v), single(b, w), single(b, v)]);
         }
     }
 }

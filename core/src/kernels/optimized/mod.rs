@@ -15,7 +15,7 @@ pub mod fully_connected;
 pub mod implicit;
 
 pub use attention::scse;
-pub use conv::{conv2d, transpose_conv2d};
+pub use conv::{MAX_IM2COL_TAPS, conv2d, conv2d_im2col, transpose_conv2d};
 pub use elementwise::add;
 pub use fully_connected::fully_connected;
 pub use implicit::implicit_query;
