@@ -24,6 +24,7 @@ use crate::frame_loop::{
     Blobs, FrameError, FrameLoop, FrameResult, LoopBuffers, LoopConfig, SEGMENT_BUFFER_LEN, SEGMENT_LEN,
     VISIBLE_FRAME_LEN,
 };
+use crate::implicit::{self, LayerCounts};
 use crate::report;
 use crate::static_buffer::StaticBuffer;
 use crate::vipe::{self, INFRARED_LEN};
@@ -250,6 +251,19 @@ pub fn run<W: Write>(
         Ok(v) => v,
         Err(e) => return fail(out, format_args!("weights refused: {e}")),
     };
+    // Each network once more, layer by layer, on the arena as validation
+    // left it: an int8 layer's instructions hardly depend on its data, and
+    // the frames' stage counts below are the flight's own.
+    let arena = &mut loop_buffers.arena[..];
+    let fusion_layers = match vipe.fusion_model() {
+        Some(fusion) => implicit::run_counted(fusion, arena, now(), &mut now, |_, _| {}),
+        None => Ok(LayerCounts::default()),
+    };
+    let pose_layers = implicit::run_counted(vipe.pose_model(), arena, now(), &mut now, |_, _| {});
+    let (fusion_layers, pose_layers) = match (fusion_layers, pose_layers) {
+        (Ok(f), Ok(p)) => (f, p),
+        (Err(e), _) | (_, Err(e)) => return fail(out, format_args!("layer profile: {e}")),
+    };
     let config = match LoopConfig::boresighted() {
         // A weights check before every third frame, so the script shows it.
         Ok(c) => LoopConfig { check_every: CHECK_EVERY, ..c },
@@ -268,7 +282,9 @@ pub fn run<W: Write>(
     let (Ok(visible), Ok(infrared)) = (visible, infrared) else {
         return fail(out, format_args!("capture configuration"));
     };
-    let mut printed = writeln!(out, "flight.validate_instructions={}", validated.saturating_sub(start));
+    let mut printed = writeln!(out, "flight.validate_instructions={}", validated.saturating_sub(start))
+        .and(report::write_layers(out, "vipe.fusion_layers", &fusion_layers))
+        .and(report::write_layers(out, "vipe.pose_layers", &pose_layers));
     let mut frame_loop = FrameLoop::new(visible, infrared, config, blobs, vipe);
     let mut link = Link::new(Mode::Estimate);
     let mut pass = true;

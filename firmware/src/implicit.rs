@@ -393,7 +393,7 @@ impl LayerCounts {
 /// Runs `model` on the input already in `arena`, reading `counter` after
 /// every layer, from `start` (the counter's value just before the call);
 /// `after(layer, value)` sees each value read.
-fn run_counted(
+pub(crate) fn run_counted(
     model: &ValidatedModel<'_>,
     arena: &mut [i8],
     start: u64,

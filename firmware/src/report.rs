@@ -13,6 +13,8 @@
 //! checksum=0x<crc32, 8 lower-case hex digits>
 //! instructions=<decimal count of the smoke::run call>
 //! flight.validate_instructions=<validating both blobs>
+//! vipe.fusion_layers=<the fusion network once more after validation, one count per layer; empty without one>
+//! vipe.pose_layers=<the pose network the same way>
 //! frame.0=pose fused_crc=0x... xy=<x>,<y> z=<z> logits_crc=0x... pmf_crc=0x... pose=<x>,<y>,<z>,<rx>,<ry>,<rz> confidence=<c>
 //! frame.0.expected=yes instructions=<weights check>,<capture>,<decode>,<fusion>,<pose>
 //! tm=<hex of a CCSDS telemetry packet>
@@ -44,7 +46,7 @@
 use core::fmt::{self, Write};
 
 use crate::frame_loop::FrameResult;
-use crate::implicit::{ImplicitError, ImplicitReport, RoiSource};
+use crate::implicit::{ImplicitError, ImplicitReport, LayerCounts, RoiSource};
 use crate::smoke::SmokeOutput;
 use orbpose_core::KernelError;
 use orbpose_core::pose::RigidPose;
@@ -182,6 +184,14 @@ pub fn write_implicit<W: Write>(out: &mut W, result: &Result<ImplicitReport, Imp
     write_list(out, c.layers.as_slice())?;
     out.write_str("\nimplicit.detector_layers=")?;
     write_list(out, c.detector_layers.as_slice())?;
+    out.write_char('\n')
+}
+
+/// Writes `key=` and one count per layer ([`write_implicit`]'s form), for
+/// the flight program's `vipe.fusion_layers=` and `vipe.pose_layers=`.
+pub fn write_layers<W: Write>(out: &mut W, key: &str, counts: &LayerCounts) -> fmt::Result {
+    write!(out, "{key}=")?;
+    write_list(out, counts.as_slice())?;
     out.write_char('\n')
 }
 

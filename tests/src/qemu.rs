@@ -123,12 +123,7 @@ pub struct ImplicitLines {
 pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String> {
     let mut lines = ImplicitLines::default();
     let (mut counts, mut layers, mut detector_layers) = (None, None, None);
-    let list = |line: &str, value: &str| -> Result<Vec<u64>, String> {
-        if value.is_empty() {
-            return Ok(Vec::new());
-        }
-        value.split(',').map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("bad line {line:?}: {e}"))
-    };
+    let list = count_list;
     for line in text.lines().map(str::trim) {
         let Some((key, value)) = line.split_once('=') else { continue };
         match key {
@@ -156,6 +151,14 @@ pub fn parse_implicit_lines(text: &str) -> Result<Option<ImplicitLines>, String>
     Ok(Some(lines))
 }
 
+/// The comma-separated counts of `line`'s `value` (none when it is empty).
+fn count_list(line: &str, value: &str) -> Result<Vec<u64>, String> {
+    if value.is_empty() {
+        return Ok(Vec::new());
+    }
+    value.split(',').map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("bad line {line:?}: {e}"))
+}
+
 /// The flight program's lines of a report (`orbpose_firmware::flight::run`).
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct FlightLines {
@@ -173,6 +176,11 @@ pub struct FlightLines {
     pub telemetry: Vec<String>,
     /// `flight.validate_instructions=`: validating both blobs at boot.
     pub validate_instructions: u64,
+    /// `vipe.fusion_layers=`: the fusion network run once after validation,
+    /// one count per layer (empty without a fusion network).
+    pub fusion_layers: Vec<u64>,
+    /// `vipe.pose_layers=`: the pose network the same way.
+    pub pose_layers: Vec<u64>,
     /// The `flight.frames=` summary line.
     pub summary: String,
 }
@@ -285,11 +293,13 @@ fn parse_count(line: &str, value: &str) -> Result<u64, String> {
 /// missing count.
 pub fn parse_flight_lines(text: &str) -> Result<FlightLines, String> {
     let mut lines = FlightLines::default();
-    let mut validate = None;
+    let (mut validate, mut fusion_layers, mut pose_layers) = (None, None, None);
     for line in text.lines().map(str::trim) {
         let Some((key, value)) = line.split_once('=') else { continue };
         match key {
             "flight.validate_instructions" => validate = Some(parse_count(line, value)?),
+            "vipe.fusion_layers" => fusion_layers = Some(count_list(line, value)?),
+            "vipe.pose_layers" => pose_layers = Some(count_list(line, value)?),
             "flight.frames" => lines.summary = line.to_owned(),
             "error" => return Err(format!("firmware reported an error: {value}")),
             k if k.starts_with("frame.") && k.ends_with(".expected") => {
@@ -311,6 +321,8 @@ pub fn parse_flight_lines(text: &str) -> Result<FlightLines, String> {
         }
     }
     lines.validate_instructions = validate.ok_or("no flight.validate_instructions= line")?;
+    lines.fusion_layers = fusion_layers.ok_or("no vipe.fusion_layers= line")?;
+    lines.pose_layers = pose_layers.ok_or("no vipe.pose_layers= line")?;
     if lines.frames.is_empty() || lines.frames.len() != lines.instructions.len() {
         return Err(format!("{} frame lines, {} cost lines", lines.frames.len(), lines.instructions.len()));
     }

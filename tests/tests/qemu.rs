@@ -144,6 +144,26 @@ fn check_board(board: &Board) {
     assert_eq!(board_tm, host_tm, "{}: telemetry differs from the host's", board.name);
     assert!(estimates.len() == 3 && estimates.iter().all(|&n| n > 0), "{}: estimates {estimates:?}", board.name);
     assert!(flight.validate_instructions > 0, "{}: no validation instructions counted", board.name);
+    // The two VIPE networks once more after validation, layer by layer: a
+    // count for each layer, none 0, and in all within the first pose
+    // frame's fusion and pose stages, which also convert the images (1.3 %
+    // and 0.4 % of them on the M7 when this was written; 5 % at most).
+    let first = flight.frames.iter().zip(&flight.instructions).find(|(line, _)| line.contains("=pose "));
+    let stages = first.map_or([0; 5], |(_, &counts)| counts);
+    for (name, layers, host_layers, stage) in [
+        ("fusion", &flight.fusion_layers, &host_flight.fusion_layers, stages[3]),
+        ("pose", &flight.pose_layers, &host_flight.pose_layers, stages[4]),
+    ] {
+        let in_layers: u64 = layers.iter().sum();
+        println!("{} vipe {name} network: {in_layers} instructions in its layers, {stage} in its stage", board.name);
+        assert_eq!(layers.len(), host_layers.len(), "{}: {name} layers {layers:?}", board.name);
+        assert!(!layers.is_empty() && layers.iter().all(|&n| n > 0), "{}: {name} layers {layers:?}", board.name);
+        assert!(
+            in_layers <= stage && stage - in_layers <= stage / 20,
+            "{}: {name} layers {in_layers}, its stage {stage}",
+            board.name
+        );
+    }
 
     // The implicit-pose network, DP-PnP and the EPnP baseline on the
     // fixture's scene: the same outputs and poses, bit for bit.

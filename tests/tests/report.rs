@@ -28,7 +28,8 @@ fn parses_both_line_endings() {
     assert_eq!(parse_report(&text.replace("\r\n", "\n")).unwrap(), report);
 }
 
-const FLIGHT: &str = "flight.validate_instructions=7\r\nframe.0=pose fused_crc=0x00000001 xy=1,-1\r\n\
+const FLIGHT: &str = "flight.validate_instructions=7\r\nvipe.fusion_layers=3,4\r\nvipe.pose_layers=5\r\n\
+                      frame.0=pose fused_crc=0x00000001 xy=1,-1\r\n\
                       frame.0.expected=yes instructions=1,2,3,4,5\r\ntm=0a0b\r\ntc.1=mode diagnostic\r\n\
                       frame.1=error visible: truncated\r\nframe.1.expected=yes instructions=0,6,0,0,0\r\n\
                       flight.frames=2 poses=1 expected=yes\r\n";
@@ -54,6 +55,8 @@ fn parses_flight_lines() {
         telecommands: vec!["tc.1=mode diagnostic".into()],
         telemetry: vec!["0a0b".into()],
         validate_instructions: 7,
+        fusion_layers: vec![3, 4],
+        pose_layers: vec![5],
         summary: "flight.frames=2 poses=1 expected=yes".into(),
     };
     assert_eq!(report.flight.as_ref(), Some(&expected));
@@ -71,6 +74,11 @@ fn rejects_errors_and_missing_lines() {
     assert!(flight_error.contains("weights refused"), "{flight_error}");
     let no_implicit = parse_report(&format!("{SMOKE}{FLIGHT}result=pass\n")).unwrap_err();
     assert!(no_implicit.contains("implicit"), "{no_implicit}");
+    for key in ["vipe.fusion_layers=3,4", "vipe.pose_layers=5"] {
+        let name = key.split('=').next().unwrap_or(key);
+        let without = parse_report(&FLIGHT.replace(key, "")).unwrap_err();
+        assert!(parse_report(&format!("{SMOKE}{}", FLIGHT.replace(key, ""))).unwrap_err().contains(name), "{without}");
+    }
     let no_counts = IMPLICIT.replace("implicit.instructions=0,1,2,3,4,5,6", "");
     assert!(parse_report(&format!("{SMOKE}{FLIGHT}{no_counts}")).unwrap_err().contains("implicit.instructions"));
     // The six counts of a firmware from before the averaging crops: refused.

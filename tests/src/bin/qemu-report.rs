@@ -19,7 +19,9 @@
 //! MACs, instructions and instructions per MAC; the first crop's run of
 //! the pose network) and `implicit_pose.by_op` and
 //! `implicit_pose.detector_by_op` (the same summed per operator, most
-//! instructions first). `--layers` prints those tables as text. Exits 1
+//! instructions first); `vipe_layers` the same for the VIPE fusion and pose
+//! networks (`fusion`, `fusion_by_op`, `pose`, `pose_by_op`: each run once
+//! after validation). `--layers` prints those tables as text. Exits 1
 //! with a one-line error when the build or the run fails.
 
 use std::path::Path;
@@ -49,8 +51,9 @@ struct Args {
     /// Print JSON.
     #[arg(long)]
     json: bool,
-    /// Print the implicit-pose networks' costs layer by layer and per
-    /// operator (text).
+    /// Print the networks' costs layer by layer and per operator (text):
+    /// VIPE's fusion and pose networks, the implicit pose network and
+    /// detector.
     #[arg(long, conflicts_with = "json")]
     layers: bool,
 }
@@ -209,6 +212,8 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
         }))
     });
     let implicit = implicit.transpose()?;
+    let (fusion_layers, fusion_by_op) = layer_profile(&shipped_blob("vipe-fusion.blob")?, &flight.fusion_layers)?;
+    let (pose_layers, pose_by_op) = layer_profile(&shipped_blob("vipe-pose.blob")?, &flight.pose_layers)?;
     Ok(json!({
         "target": board.target,
         "board": board.name,
@@ -224,6 +229,9 @@ fn report(board: &Board, run: &BoardRun) -> Result<Value, String> {
         "static_ram_bytes": data + bss + stack,
         "flash_bytes": text + rodata + data,
         "summary": flight.summary,
+        "vipe_layers": {
+            "fusion": fusion_layers, "fusion_by_op": fusion_by_op, "pose": pose_layers, "pose_by_op": pose_by_op,
+        },
         "implicit_pose": implicit,
     }))
 }
@@ -243,6 +251,9 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Ok(value) if args.layers => {
+            let v = &value["vipe_layers"];
+            print_layers(&format!("{} VIPE fusion network", board.name), &v["fusion"], &v["fusion_by_op"]);
+            print_layers(&format!("{} VIPE pose network", board.name), &v["pose"], &v["pose_by_op"]);
             let i = &value["implicit_pose"];
             print_layers(&format!("{} pose network", board.name), &i["layers"], &i["by_op"]);
             print_layers(&format!("{} detector", board.name), &i["detector_layers"], &i["detector_by_op"]);
