@@ -417,6 +417,23 @@ proptest! {
         check_optimized_equals_reference(c, Mode::ConvOptimized, brk, offset)?;
     }
 
+    /// A 1 × 1 transposed convolution at stride 1 without padding, which
+    /// the optimised kernel runs as a pointwise one.
+    #[test]
+    fn optimized_pointwise_transpose_conv2d_matches_reference(c in pointwise_case()) {
+        let geometry = Geometry { dilation_h: 1, dilation_w: 1, ..c.geometry };
+        check_against_reference(&Case { mode: Mode::TransposedOptimized, geometry, ..c })?;
+    }
+
+    #[test]
+    fn optimized_pointwise_transpose_conv2d_equals_the_reference_kernel(
+        c in pointwise_case(),
+        brk in proptest::option::of(breaks()),
+        offset in -1000i32..1000,
+    ) {
+        check_optimized_equals_reference(Case { mode: Mode::Transposed, ..c }, Mode::TransposedOptimized, brk, offset)?;
+    }
+
     #[test]
     fn optimized_transpose_conv2d_matches_reference(c in case(Mode::TransposedOptimized)) {
         check_against_reference(&c)?;

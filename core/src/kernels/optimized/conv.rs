@@ -451,6 +451,13 @@ pub fn transpose_conv2d(
 ) -> Result<(), KernelError> {
     let (is, fs, os) = (input.shape(), weights.filter.shape(), output.shape());
     let (ay, ax, channels) = check_dense(&input, weights, params, &output, Direction::Transposed)?;
+    // A 1 × 1 window at stride 1 without padding sends each input pixel to
+    // the output pixel in its place: a pointwise convolution (VIPE's fusion
+    // decoder has two, at 128 × 160; 26.5 M instructions on the M7 through
+    // the windowed loop below).
+    if is_pointwise(is, fs, os, (&ay, &ax)) {
+        return pointwise(input.data(), is.c, weights, &channels, params, output.data_mut(), os.c);
+    }
     // More taps reaching one output pixel than a `Window` holds take the
     // reference kernel too.
     let (Some(_), Some(_)) = (ay.transposed_taps(0, is.h), ax.transposed_taps(0, is.w)) else {
