@@ -14,6 +14,8 @@ use core::fmt::Write;
 
 use orbpose_core::camera::sim::{Injection, Scheduled, SimulatedDma};
 use orbpose_core::camera::{Capture, CaptureError, DmaBuffer, DmaFault};
+use orbpose_core::model::ModelError;
+use orbpose_core::model::pipeline::Vipe;
 use orbpose_core::telemetry::{
     self, AckFlags, LAST_FRAME, MAX_TELECOMMAND_LEN, Mode, SequenceCount, TcHeader, Telecommand, TelecommandPacket,
 };
@@ -215,6 +217,25 @@ pub fn shipped_blobs() -> Option<Blobs<'static>> {
     })
 }
 
+/// Each VIPE network once more, layer by layer, on the arena as validation
+/// left it (an int8 layer's instructions hardly depend on its data; the
+/// frames' stage counts are the flight's own): `(fusion, pose)`, the
+/// fusion's empty without one. Not inlined, so that the executor's frames
+/// do not join [`run`]'s for the whole flight (inlined, they raised the
+/// stack's high-water by 4.4 KB on the M7 and 8.3 KB on RV32).
+#[inline(never)]
+fn profile(
+    vipe: &Vipe<'_>,
+    arena: &mut [i8],
+    now: &mut impl FnMut() -> u64,
+) -> Result<(LayerCounts, LayerCounts), ModelError> {
+    let fusion = match vipe.fusion_model() {
+        Some(fusion) => implicit::run_counted(fusion, arena, now(), now, |_, _| {})?,
+        None => LayerCounts::default(),
+    };
+    Ok((fusion, implicit::run_counted(vipe.pose_model(), arena, now(), now, |_, _| {})?))
+}
+
 /// Runs [`SCRIPT`] over `scenes` with `blobs`, printing the validation
 /// cost, one line per frame and a summary to `out`. Returns whether every
 /// frame had its expected outcome and everything was printed.
@@ -251,18 +272,9 @@ pub fn run<W: Write>(
         Ok(v) => v,
         Err(e) => return fail(out, format_args!("weights refused: {e}")),
     };
-    // Each network once more, layer by layer, on the arena as validation
-    // left it: an int8 layer's instructions hardly depend on its data, and
-    // the frames' stage counts below are the flight's own.
-    let arena = &mut loop_buffers.arena[..];
-    let fusion_layers = match vipe.fusion_model() {
-        Some(fusion) => implicit::run_counted(fusion, arena, now(), &mut now, |_, _| {}),
-        None => Ok(LayerCounts::default()),
-    };
-    let pose_layers = implicit::run_counted(vipe.pose_model(), arena, now(), &mut now, |_, _| {});
-    let (fusion_layers, pose_layers) = match (fusion_layers, pose_layers) {
-        (Ok(f), Ok(p)) => (f, p),
-        (Err(e), _) | (_, Err(e)) => return fail(out, format_args!("layer profile: {e}")),
+    let (fusion_layers, pose_layers) = match profile(&vipe, &mut loop_buffers.arena[..], &mut now) {
+        Ok(layers) => layers,
+        Err(e) => return fail(out, format_args!("layer profile: {e}")),
     };
     let config = match LoopConfig::boresighted() {
         // A weights check before every third frame, so the script shows it.
