@@ -441,7 +441,10 @@ impl Window {
 /// taps that reach an output pixel are every `stride`-th one along each
 /// axis ([`Axis::transposed_taps`](crate::kernels::Axis::transposed_taps)),
 /// each reading one input pixel: a 2×2 stride-2 layer has one tap per
-/// output pixel, a 1×1 stride-1 layer is a 1×1 convolution. Another
+/// output pixel, a 1×1 stride-1 layer is a 1×1 convolution (and runs as
+/// one). Two output pixels `stride` apart with the same taps read input
+/// pixels one apart, so each row is walked a phase at a time and such
+/// pairs take the forward convolution's 2 × 2 blocked loop. Another
 /// dilation runs the reference kernel.
 pub fn transpose_conv2d(
     input: Tensor<'_>,
@@ -468,20 +471,39 @@ pub fn transpose_conv2d(
     }
     let ic = is.c;
     let row_len = is.w * ic;
-    let mut pixels = output.data_mut().chunks_exact_mut(os.c);
+    let taps = |ox: usize| ax.transposed_taps(ox, is.w).ok_or(KernelError::BadStride);
+    let mut rows_out = output.data_mut().chunks_exact_mut(os.w * os.c);
     for image in input.data().chunks_exact(is.h * row_len) {
         for oy in 0..os.h {
             let rows = ay.transposed_taps(oy, is.h).ok_or(KernelError::BadStride)?;
-            for ox in 0..os.w {
-                let cols = ax.transposed_taps(ox, is.w).ok_or(KernelError::BadStride)?;
-                let mut window = Window::new(ic);
-                for (ky, iy) in rows.clone() {
-                    for (kx, ix) in cols.clone() {
-                        window.push((iy * is.w + ix) * ic, (ky * fs.w + kx) * ic)?;
+            let row = rows_out.next().ok_or(KernelError::LengthMismatch)?;
+            // Output pixels `stride` apart whose taps are the same read the
+            // input one pixel apart: they are a pair for the 2 × 2 blocked
+            // loop. So each phase of the row is walked on its own.
+            for phase in 0..ax.stride.min(os.w) {
+                let mut ox = phase;
+                while ox < os.w {
+                    let cols = taps(ox)?;
+                    let next = ox + ax.stride;
+                    let paired = next < os.w && cols.clone().map(|(k, _)| k).eq(taps(next)?.map(|(k, _)| k));
+                    let mut window = Window::new(ic);
+                    for (ky, iy) in rows.clone() {
+                        for (kx, ix) in cols.clone() {
+                            window.push((iy * is.w + ix) * ic, (ky * fs.w + kx) * ic)?;
+                        }
+                    }
+                    let rest = row.get_mut(ox * os.c..).ok_or(KernelError::LengthMismatch)?;
+                    let (out, rest) = rest.split_at_mut(os.c.min(rest.len()));
+                    if paired {
+                        let at = (next - ox - 1) * os.c;
+                        let out2 = rest.get_mut(at..at + os.c).ok_or(KernelError::LengthMismatch)?;
+                        output_pixel_pair([out, out2], image, ic, weights, &channels, params, &window)?;
+                        ox = next + ax.stride;
+                    } else {
+                        output_pixel(out, image, weights, &channels, params, &window)?;
+                        ox = next;
                     }
                 }
-                let out = pixels.next().ok_or(KernelError::LengthMismatch)?;
-                output_pixel(out, image, weights, &channels, params, &window)?;
             }
         }
     }
