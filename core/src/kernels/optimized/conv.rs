@@ -244,7 +244,10 @@ fn im2col(
                     let second = filters.next().zip(params_of.next());
                     let (g, (bias2, requant2)) = second.unwrap_or((f, (bias, requant)));
                     let [mut s, mut t, mut u, mut z] = dot2x2_packed(xy, f, g);
-                    // The last `taps % 4` bytes, one product at a time.
+                    // The last `taps % 4` bytes, one product at a time. (The
+                    // windowed loops' `dot2x2` computes the same; called
+                    // here it cost the M7 0.8 to 1.3 % more per network,
+                    // measured: its word loop's setup, for 0 to 3 bytes.)
                     let (ft, gt) = (f.get(whole..).unwrap_or_default(), g.get(whole..).unwrap_or_default());
                     for ((&a, &b), (&c, &d)) in xt.iter().zip(yt).zip(ft.iter().zip(gt)) {
                         let (a, b, c, d) = (i32::from(a) + offset, i32::from(b) + offset, i32::from(c), i32::from(d));
