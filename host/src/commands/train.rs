@@ -59,6 +59,16 @@ pub struct TrainArgs {
     /// is 1,0.05,0.05,0.05.
     #[arg(long, default_value = "1,0.05,0.05,0.05")]
     pub loss_weights: String,
+    /// Implicit-pose stage: train on these objects' instances only (names
+    /// as in the folder's manifest); by default every object's.
+    #[arg(long, value_delimiter = ',')]
+    pub objects: Vec<String>,
+    /// Implicit-pose stage: train these objects modulo a half turn about
+    /// their body `z` axis (the XYZ, region and point-matching terms take
+    /// the truth or the truth turned by π, whichever is nearer; for an
+    /// object that looks nearly the same turned). Names as `--objects`.
+    #[arg(long, value_delimiter = ',')]
+    pub half_turn: Vec<String>,
     /// Also keep every epoch's checkpoint as `<out stem>.eNN.safetensors`
     /// (for `orbpose average`).
     #[arg(long)]
@@ -325,6 +335,21 @@ fn run_detector(a: &TrainArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// The bit mask of the objects `names` (an option's, `flag`), one bit per
+/// index into the folder's objects; `None` when it names none.
+fn object_mask(set: &crate::implicit::data::GtSet, names: &[String], flag: &str) -> Result<Option<u64>, String> {
+    if names.is_empty() {
+        return Ok(None);
+    }
+    names.iter().try_fold(Some(0u64), |mask, name| {
+        let known = || set.objects.iter().map(|o| o.name.as_str()).collect::<Vec<_>>().join(", ");
+        match set.objects.iter().position(|o| &o.name == name) {
+            Some(k) if k < 64 => Ok(mask.map(|m| m | 1 << k)),
+            _ => Err(format!("{flag}: no object `{name}` in the folder (it has {})", known())),
+        }
+    })
+}
+
 /// `--stage implicit-pose`.
 fn run_implicit(a: &TrainArgs) -> Result<(), String> {
     use crate::implicit::train as implicit_train;
@@ -336,12 +361,14 @@ fn run_implicit(a: &TrainArgs) -> Result<(), String> {
     let opts = options(a, name, 1e-3)?;
     let cfg = implicit_train::PoseTrainConfig {
         weights: loss_weights(&a.loss_weights)?,
+        objects: object_mask(&set, &a.objects, "--objects")?.unwrap_or(u64::MAX),
+        half_turn: object_mask(&set, &a.half_turn, "--half-turn")?.unwrap_or(0),
         ..implicit_train::PoseTrainConfig::DEFAULT
     };
     eprintln!(
         "{name}: {} instances ({} trainable) in {} pairs from {}",
         set.instances.len(),
-        implicit_train::trainable(&set, cfg.min_visible).len(),
+        implicit_train::trained_on(&set, &cfg).len(),
         set.pairs.len(),
         dir.display()
     );

@@ -43,7 +43,7 @@ use orbpose_core::pose::{Mat3, allocentric, ray_rotation};
 use orbpose_core::roi::Roi;
 use rand_core::SeedableRng;
 
-use super::data::{GtSet, Instance, RoiSample, jittered_roi, roi_sample};
+use super::data::{GtSet, Instance, ObjectModel, RoiSample, jittered_roi, roi_sample};
 use crate::float::FloatNet;
 use crate::train::{TrainOptions, TrainReport, c, centred, run_epochs, start};
 
@@ -85,12 +85,29 @@ pub struct PoseTrainConfig {
     pub scale_jitter: f32,
     /// Instances less visible than this are left out.
     pub min_visible: f32,
+    /// The objects trained on, one bit per index into [`GtSet::objects`]
+    /// (bit `k` set: object `k`'s instances are trained on).
+    pub objects: u64,
+    /// The objects trained modulo a half turn about their body `z` axis,
+    /// bits as `objects`: for each, the XYZ, region and point-matching
+    /// terms take the truth or the truth turned by π, whichever the
+    /// network is nearer (an object that looks nearly the same turned, so
+    /// that the map can commit to one of the two instead of averaging
+    /// them; which one it is must then be told apart).
+    pub half_turn: u64,
 }
 
 impl PoseTrainConfig {
     /// GDR-Net's zoom-in jitter (±25 % shift and scale), the paper's
     /// weights, instances at least 10 % visible.
-    pub const DEFAULT: Self = Self { weights: LossWeights::PAPER, shift: 0.25, scale_jitter: 0.25, min_visible: 0.1 };
+    pub const DEFAULT: Self = Self {
+        weights: LossWeights::PAPER,
+        shift: 0.25,
+        scale_jitter: 0.25,
+        min_visible: 0.1,
+        objects: u64::MAX,
+        half_turn: 0,
+    };
 }
 
 /// Rotation by `a` about the body `z` axis.
@@ -143,8 +160,16 @@ pub(crate) fn prepare(set: &GtSet, inst: &Instance, sample: RoiSample) -> Prepar
         return Prepared { rotation: inst.rotation, translation: inst.translation, sample };
     }
     let rotation = canonical_rotation(&inst.rotation, inst.translation);
-    let back = rot_z(-canonical_angle(&inst.rotation, inst.translation));
     let mut sample = sample;
+    turn_targets(model, &mut sample, -canonical_angle(&inst.rotation, inst.translation));
+    Prepared { rotation, translation: inst.translation, sample }
+}
+
+/// Turns `sample`'s XYZ and region targets by `angle` about the body `z`
+/// axis (the truth turned by `−angle`): each object cell's point turned,
+/// its region the turned point's nearest keypoint.
+fn turn_targets(model: &ObjectModel, sample: &mut RoiSample, angle: f32) {
+    let back = rot_z(angle);
     let h = model.half_extent;
     for (xyz, region) in sample.xyz.iter_mut().zip(sample.srm.iter_mut()) {
         if *region == 0 {
@@ -163,7 +188,31 @@ pub(crate) fn prepare(set: &GtSet, inst: &Instance, sample: RoiSample) -> Prepar
             *region = k as u32 + 1;
         }
     }
-    Prepared { rotation, translation: inst.translation, sample }
+}
+
+/// The region cross-entropy of `logits` (`n·cells × classes`) against the
+/// targets `srm` (`n·cells`), averaged over every cell; with `turned`
+/// targets, each of the `n` instances' mean against whichever of its two
+/// is nearer.
+fn region_loss(logits: &Tensor, srm: &Tensor, turned: Option<&Tensor>, n: usize) -> candle_core::Result<Tensor> {
+    let Some(turned) = turned else {
+        return candle_nn::loss::cross_entropy(logits, srm);
+    };
+    let log_p = candle_nn::ops::log_softmax(logits, 1)?;
+    let per_instance = |t: &Tensor| log_p.gather(&t.unsqueeze(1)?, 1)?.neg()?.reshape((n, ()))?.mean(1);
+    per_instance(srm)?.minimum(&per_instance(turned)?)?.mean_all()
+}
+
+/// The L1 distance of the XYZ map `pred` from `target` (both `n × 3 × h ×
+/// w`) over the cells where `on` is 1, summed; with `turned` targets, each
+/// instance's sum against whichever of its two is nearer.
+fn xyz_l1(pred: &Tensor, target: &Tensor, turned: Option<&Tensor>, on: &Tensor) -> candle_core::Result<Tensor> {
+    let l1 = |t: &Tensor| (pred - t)?.abs()? * on;
+    let Some(turned) = turned else {
+        return l1(target)?.sum_all();
+    };
+    let per_instance = |t: &Tensor| l1(t)?.flatten_from(1)?.sum(1);
+    per_instance(target)?.minimum(&per_instance(turned)?)?.sum_all()
 }
 
 /// Mean binary cross-entropy of `logits` against `targets` in [0, 1], in
@@ -203,6 +252,14 @@ pub fn trainable(set: &GtSet, min_visible: f32) -> Vec<usize> {
         .collect()
 }
 
+/// The instances `cfg` trains on: [`trainable`] ones of its objects.
+#[must_use]
+pub fn trained_on(set: &GtSet, cfg: &PoseTrainConfig) -> Vec<usize> {
+    let mut instances = trainable(set, cfg.min_visible);
+    instances.retain(|&i| set.instances[i].object < 64 && cfg.objects >> set.instances[i].object & 1 == 1);
+    instances
+}
+
 /// Trains the pose network `arch` on `set`, whose pairs' RGB inputs (fused,
 /// or visible for the no-fusion case) are `images`.
 pub fn train_pose(
@@ -220,7 +277,7 @@ pub fn train_pose(
     let grid = arch.shape(arch.outputs()[MASK_OUTPUT]);
     let cells = grid.h * grid.w;
     let regions = arch.shape(arch.outputs()[SRM_OUTPUT]).c;
-    let instances = trainable(set, cfg.min_visible);
+    let instances = trained_on(set, cfg);
     if instances.is_empty() {
         return Err("no instance is visible enough to train on".into());
     }
@@ -249,23 +306,48 @@ pub fn train_pose(
         let acts = c(net_ref.forward(&x, true))?;
         let out = |o: usize| acts.tensors[usize::from(arch.outputs()[o])].clone();
 
+        // The targets turned half a turn, for the objects trained modulo
+        // it (`None` for the others and when none is).
+        let turned: Vec<Option<RoiSample>> = prepared
+            .iter()
+            .map(|(inst, p)| {
+                (inst.object < 64 && cfg.half_turn >> inst.object & 1 == 1).then(|| {
+                    let mut t = p.sample.clone();
+                    turn_targets(&set.objects[inst.object], &mut t, std::f32::consts::PI);
+                    t
+                })
+            })
+            .collect();
+        let any_turned = turned.iter().any(Option::is_some);
+        // Each instance's own targets, or its turned ones.
+        let targets = |turn: bool| {
+            prepared.iter().zip(&turned).map(move |((_, p), t)| match t {
+                Some(t) if turn => t,
+                _ => &p.sample,
+            })
+        };
+
         // Segmentation and keypoints, on every cell.
         let mask_t: Vec<f32> = prepared.iter().flat_map(|(_, p)| p.sample.mask.iter().copied()).collect();
         let mask_t = c(Tensor::from_vec(mask_t, (n, 1, grid.h, grid.w), &device))?;
         let seg = c(bce_with_logits(&out(MASK_OUTPUT), &mask_t))?;
-        let srm_t: Vec<u32> = prepared.iter().flat_map(|(_, p)| p.sample.srm.iter().copied()).collect();
-        let srm_t = c(Tensor::from_vec(srm_t, n * cells, &device))?;
         let logits = c(out(SRM_OUTPUT).permute((0, 2, 3, 1)).and_then(|t| t.reshape((n * cells, regions))))?;
-        let keypoints = c(candle_nn::loss::cross_entropy(&logits, &srm_t))?;
+        let srm_of = |turn: bool| {
+            let srm: Vec<u32> = targets(turn).flat_map(|t| t.srm.iter().copied()).collect();
+            c(Tensor::from_vec(srm, n * cells, &device))
+        };
+        let srm_turned = any_turned.then(|| srm_of(true)).transpose()?;
+        let keypoints = c(region_loss(&logits, &srm_of(false)?, srm_turned.as_ref(), n))?;
 
         // XYZ on the instance's pixels.
-        let xyz_t: Vec<f32> = prepared
-            .iter()
-            .flat_map(|(_, p)| (0..3).flat_map(move |a| p.sample.xyz.iter().map(move |v| v[a])))
-            .collect();
-        let xyz_t = c(Tensor::from_vec(xyz_t, (n, 3, grid.h, grid.w), &device))?;
         let on = c(mask_t.broadcast_as((n, 3, grid.h, grid.w)))?;
-        let l1 = c((out(XYZ_OUTPUT) - &xyz_t).and_then(|d| d.abs()).and_then(|d| d * &on).and_then(|d| d.sum_all()))?;
+        let xyz_of = |turn: bool| {
+            let xyz_t: Vec<f32> =
+                targets(turn).flat_map(|t| (0..3).flat_map(move |a| t.xyz.iter().map(move |v| v[a]))).collect();
+            c(Tensor::from_vec(xyz_t, (n, 3, grid.h, grid.w), &device))
+        };
+        let xyz_turned = any_turned.then(|| xyz_of(true)).transpose()?;
+        let l1 = c(xyz_l1(&out(XYZ_OUTPUT), &xyz_of(false)?, xyz_turned.as_ref(), &on))?;
         let pixels_on = c(on.sum_all().and_then(|s| s + 1.0))?;
         let implicit = c(l1 / pixels_on)?;
 
@@ -274,10 +356,9 @@ pub fn train_pose(
         let m = c(rt.narrow(1, 0, 9).and_then(|m| m.reshape((n, 3, 3))))?;
         let s = c(rt.narrow(1, 9, 3))?;
         let mut pose_terms = Vec::with_capacity(n);
-        for (b, ((inst, p), roi)) in prepared.iter().zip(&rois).enumerate() {
+        for (b, (((inst, p), roi), turn)) in prepared.iter().zip(&rois).zip(&turned).enumerate() {
             let model = &set.objects[inst.object];
             let d = model.diameter_m;
-            let allo = allocentric(&p.rotation, p.translation);
             let q = ray_rotation(p.translation);
             let pts = &points[inst.object];
             let np = pts.len();
@@ -286,7 +367,6 @@ pub fn train_pose(
                 (np, 3),
                 &device,
             ))?;
-            let allo_t = c(Tensor::from_vec(allo.iter().flatten().copied().collect::<Vec<f32>>(), (3, 3), &device))?;
             let q_t = c(Tensor::from_vec(q.iter().flatten().copied().collect::<Vec<f32>>(), (3, 3), &device))?;
             // t̂ from the SITE, as from_site does.
             let sb = c(s.get(b))?;
@@ -302,9 +382,20 @@ pub fn train_pose(
             let dt = c((t_hat - t_true)
                 .and_then(|dt| q_t.t()?.matmul(&dt.reshape((3, 1))?))
                 .and_then(|dt| dt / f64::from(d)))?;
-            let diff = c(c(m.get(b))?.broadcast_sub(&allo_t).and_then(|dm| dm.matmul(&p_t.t()?)))?;
-            // The epsilon keeps the square root's gradient finite at zero.
-            let err = c(diff.broadcast_add(&dt).and_then(|e| (e.sqr()?.sum(0)? + 1e-12)?.sqrt()?.mean_all()))?;
+            let error_to = |rotation: &Mat3| {
+                let allo = allocentric(rotation, p.translation);
+                let allo_t =
+                    c(Tensor::from_vec(allo.iter().flatten().copied().collect::<Vec<f32>>(), (3, 3), &device))?;
+                let diff = c(c(m.get(b))?.broadcast_sub(&allo_t).and_then(|dm| dm.matmul(&p_t.t()?)))?;
+                // The epsilon keeps the square root's gradient finite at zero.
+                c(diff.broadcast_add(&dt).and_then(|e| (e.sqr()?.sum(0)? + 1e-12)?.sqrt()?.mean_all()))
+            };
+            let err = error_to(&p.rotation)?;
+            let err = if turn.is_some() {
+                c(err.minimum(&error_to(&mul(&p.rotation, &rot_z(std::f32::consts::PI)))?))?
+            } else {
+                err
+            };
             pose_terms.push(err);
         }
         let pose = c(Tensor::stack(&pose_terms, 0).and_then(|t| t.mean_all()))?;
@@ -403,5 +494,104 @@ mod tests {
     fn roi_input_appends_one_hot_planes() {
         let rgb = [10u8, 20, 30, 40, 50, 60];
         assert_eq!(roi_input(&rgb, 1, 3), vec![10, 20, 30, 0, 255, 0, 40, 50, 60, 0, 255, 0]);
+    }
+
+    /// `objects` keeps the trainable instances of the objects it names and
+    /// no others; every object's by default.
+    #[test]
+    fn trained_on_keeps_the_named_objects_only() {
+        use crate::render::{
+            Condition, DatasetSpec, OutputOptions, RenderSettings, Renderer, Split, catalogue, write_dataset,
+        };
+        let dir = tempfile::Builder::new().prefix("orbpose-implicit-train-").tempdir().unwrap();
+        let settings =
+            RenderSettings { width: 320, height: 256, supersample: 1, shadow_map_size: 256, ..Default::default() };
+        let renderer = Renderer::with_objects(catalogue(8).unwrap(), settings).unwrap();
+        let spec = DatasetSpec { seed: 11, split: Split::Train, condition: Condition::Normal, count: 3 };
+        write_dataset(&renderer, &spec, dir.path(), &OutputOptions { downscale: 2, ..OutputOptions::default() })
+            .unwrap();
+        let set = GtSet::load(dir.path(), None).unwrap();
+        let all = trainable(&set, PoseTrainConfig::DEFAULT.min_visible);
+        assert_eq!(trained_on(&set, &PoseTrainConfig::DEFAULT), all);
+        let mut seen = 0;
+        for k in 0..set.objects.len() {
+            let cfg = PoseTrainConfig { objects: 1 << k, ..PoseTrainConfig::DEFAULT };
+            let only = trained_on(&set, &cfg);
+            let expected: Vec<usize> = all.iter().copied().filter(|&i| set.instances[i].object == k).collect();
+            assert!(!only.is_empty(), "object {k} has no instance to train on");
+            assert_eq!(only, expected);
+            seen += only.len();
+        }
+        assert_eq!(seen, all.len());
+        assert!(trained_on(&set, &PoseTrainConfig { objects: 0, ..PoseTrainConfig::DEFAULT }).is_empty());
+    }
+
+    /// A half turn about body `z` negates a point's `x` and `y`, relabels
+    /// its region by the turned point, and twice is no turn.
+    #[test]
+    fn a_half_turn_negates_x_and_y_and_relabels_the_regions() {
+        let keypoints = vec![[0.2, 0.1, 0.0], [-0.2, -0.1, 0.0], [0.0, 0.0, 0.05]];
+        let model = ObjectModel {
+            id: 3,
+            name: "plate".into(),
+            diameter_m: 0.5,
+            symmetric: false,
+            points: Vec::new(),
+            half_extent: [0.25, 0.2, 0.05],
+            keypoints,
+        };
+        let sample = RoiSample {
+            instance: 0,
+            roi: Roi::new(10.0, 10.0, 20.0).unwrap(),
+            image: Vec::new(),
+            mask: vec![1.0, 1.0, 0.0],
+            srm: vec![1, 3, 0],
+            xyz: vec![[0.8, 0.5, 0.0], [0.0, 0.0, 1.0], [0.0; 3]],
+        };
+        let mut turned = sample.clone();
+        turn_targets(&model, &mut turned, std::f32::consts::PI);
+        assert_eq!(turned.srm, [2, 3, 0]);
+        for (t, s) in turned.xyz.iter().zip(&sample.xyz) {
+            assert!((t[0] + s[0]).abs() < 1e-6 && (t[1] + s[1]).abs() < 1e-6 && (t[2] - s[2]).abs() < 1e-6, "{t:?}");
+        }
+        let mut back = turned.clone();
+        turn_targets(&model, &mut back, std::f32::consts::PI);
+        assert_eq!(back.srm, sample.srm);
+        for (b, s) in back.xyz.iter().zip(&sample.xyz) {
+            assert!(b.iter().zip(s).all(|(b, s)| (b - s).abs() < 1e-6), "{b:?}");
+        }
+    }
+
+    /// With turned targets each instance is scored against the nearer of
+    /// its two: a map (or region map) that matches the turned truth of one
+    /// instance and the truth of the other costs nothing, and without the
+    /// turned targets it does; where both are the same the losses are the
+    /// plain ones.
+    #[test]
+    fn turned_targets_score_the_nearer_truth() {
+        let d = Device::Cpu;
+        // Two instances, one cell of three channels each.
+        let target = Tensor::new(&[[[[0.5f32]], [[-0.25]], [[0.1]]], [[[0.3]], [[0.2]], [[-0.4]]]], &d).unwrap();
+        let turned = Tensor::new(&[[[[-0.5f32]], [[0.25]], [[0.1]]], [[[0.3]], [[0.2]], [[-0.4]]]], &d).unwrap();
+        let on = Tensor::ones((2, 3, 1, 1), DType::F32, &d).unwrap();
+        let l1 = |pred: &Tensor, turned: Option<&Tensor>| {
+            xyz_l1(pred, &target, turned, &on).unwrap().to_scalar::<f32>().unwrap()
+        };
+        assert!(l1(&turned, Some(&turned)) < 1e-7);
+        assert!((l1(&turned, None) - 1.5).abs() < 1e-6);
+        assert!((l1(&target, Some(&turned)) - l1(&target, None)).abs() < 1e-7);
+        let pred = Tensor::zeros((2, 3, 1, 1), DType::F32, &d).unwrap();
+        assert!((l1(&pred, Some(&target)) - l1(&pred, None)).abs() < 1e-6);
+
+        // Regions: two instances of two cells, three classes; the logits
+        // pick the turned regions of the first and the plain ones of the second.
+        let srm = Tensor::new(&[1u32, 2, 0, 1], &d).unwrap();
+        let srm_turned = Tensor::new(&[2u32, 1, 0, 1], &d).unwrap();
+        let pick = |class: usize| -> [f32; 3] { std::array::from_fn(|k| if k == class { 20.0 } else { -20.0 }) };
+        let logits = Tensor::new(&[pick(2), pick(1), pick(0), pick(1)], &d).unwrap();
+        let ce = |turned: Option<&Tensor>| region_loss(&logits, &srm, turned, 2).unwrap().to_scalar::<f32>().unwrap();
+        assert!(ce(Some(&srm_turned)) < 1e-6);
+        assert!(ce(None) > 10.0);
+        assert!((ce(Some(&srm)) - ce(None)).abs() < 1e-5);
     }
 }
