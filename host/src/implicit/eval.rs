@@ -344,8 +344,9 @@ fn evaluate_one(
 /// true rotation with its translation: which half fails the threshold), its
 /// mean and median translation and depth errors, the mean signed depth
 /// error over the true depth (a bias), and (for an object without
-/// a symmetry axis) the rotation errors' median, 90th percentile and the
-/// fractions over 5°, 15°, 45° and 135° (flips).
+/// a symmetry axis) the recall up to a half turn about body `z`, the
+/// rotation errors' median, 90th percentile and the fractions over 5°,
+/// 15°, 45° and 135° (flips).
 fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult) -> Option<RigidPose>) -> Value {
     let mut per_object = Vec::new();
     let (mut correct, mut total) = (0.0, 0usize);
@@ -375,6 +376,27 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
                 .collect();
             recall_of(add::score(&model.points, model.symmetric, &mixed))
         };
+        // Right up to a half turn about the body `z` axis: the better of
+        // the estimate and the estimate turned by π (what a map trained
+        // modulo that turn, `train --half-turn`, reaches once the turn is
+        // told apart). ADD-S already ignores it about a symmetry axis.
+        let half_turn_recall = (!model.symmetric).then(|| {
+            let nearer: Vec<(RigidPose, RigidPose)> = poses
+                .iter()
+                .map(|&(e, t)| {
+                    let mut turned = e;
+                    for row in &mut turned.rotation {
+                        row[0] = -row[0];
+                        row[1] = -row[1];
+                    }
+                    match (add::add(&model.points, &e, &t), add::add(&model.points, &turned, &t)) {
+                        (Some(a), Some(b)) if b < a => (turned, t),
+                        _ => (e, t),
+                    }
+                })
+                .collect();
+            recall_of(add::score(&model.points, false, &nearer))
+        });
         // The rotation errors' distribution: whether the misses are a
         // spread or gross flips (meaningless about a symmetry axis).
         let rotation_deg = (!model.symmetric && !poses.is_empty()).then(|| {
@@ -416,6 +438,7 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             "mean_error_mm": s.map(|s| 1000.0 * s.mean_error),
             "rotation_only_recall": swapped(true),
             "translation_only_recall": swapped(false),
+            "half_turn_recall": half_turn_recall,
             "mean_translation_error_mm": mean(&translation),
             "mean_depth_error_mm": mean(&depth),
             "median_translation_error_mm": median(&translation),
@@ -832,6 +855,37 @@ mod tests {
             assert_eq!(rotation(&flipped, "over_135")[k], Some(1.0), "{flipped:#}");
             assert!(rotation(&flipped, "median")[k].unwrap() > 179.0, "{flipped:#}");
         }
+    }
+
+    /// The network's rotation turned half a turn about the body `z` axis
+    /// (the allocentric matrix's first two columns negated): wrong by ADD
+    /// on every object without a symmetry axis, right up to the half turn;
+    /// the perfect pose is right both ways.
+    #[test]
+    fn a_half_turn_about_body_z_is_right_up_to_the_half_turn() {
+        let (set, _) = rendered_set();
+        let per_object = |r: &Value| r["network"]["per_object"].as_array().unwrap().clone();
+        let turned = on_oracle(None, 1, |o| {
+            for row in 0..3 {
+                o.rt[3 * row] = -o.rt[3 * row];
+                o.rt[3 * row + 1] = -o.rt[3 * row + 1];
+            }
+        })
+        .unwrap();
+        let turned = report(set, &turned, "turned");
+        let perfect = report(set, &on_oracle(None, 1, |_| {}).unwrap(), "oracle");
+        let mut asymmetric = 0;
+        for (t, p) in per_object(&turned).iter().zip(&per_object(&perfect)) {
+            if t["symmetric"] == true {
+                assert!(t["half_turn_recall"].is_null(), "{t}");
+                continue;
+            }
+            asymmetric += 1;
+            assert_eq!(t["recall"].as_f64(), Some(0.0), "{t}");
+            assert_eq!(t["half_turn_recall"].as_f64(), Some(1.0), "{t}");
+            assert_eq!(p["half_turn_recall"].as_f64(), Some(1.0), "{p}");
+        }
+        assert!(asymmetric >= 1, "{turned:#}");
     }
 
     /// [`instances_csv`] on `results`: a row per result under its header,
