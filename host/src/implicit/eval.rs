@@ -94,6 +94,10 @@ pub struct InstanceResult {
     /// cells, metres (for the symmetric object, from the canonical truth
     /// the network is trained to give).
     pub xyz_error_m: f64,
+    /// The smaller of [`Self::xyz_error_m`] and the mean distance from the
+    /// truth turned half a turn about body `z`: whether a map is right up
+    /// to that turn (as `train --half-turn` trains it).
+    pub xyz_error_half_turn_m: f64,
     /// The XYZ estimate's spread over the truth's on the instance's cells
     /// (root-mean-square distance from the centroid, each): 1 for a map of
     /// the right size; a network that hedges towards the object's mean
@@ -119,6 +123,7 @@ pub struct InstanceResult {
 struct MapErrors {
     mask_iou: f64,
     xyz_error_m: f64,
+    xyz_error_half_turn_m: f64,
     xyz_spread_ratio: f64,
     srm_accuracy: f64,
     srm_spread_ratio: f64,
@@ -129,7 +134,7 @@ struct MapErrors {
 /// object cells.
 fn map_errors(out: &PoseOutputs, sample: &RoiSample, model: &ObjectModel) -> MapErrors {
     let half_extent = model.half_extent;
-    let (mut inter, mut union, mut err) = (0usize, 0usize, 0f64);
+    let (mut inter, mut union, mut err, mut err_turned) = (0usize, 0usize, 0f64, 0f64);
     let (mut predicted, mut truth) = (Vec::new(), Vec::new());
     let (mut regions_right, mut region_points) = (0usize, Vec::new());
     let classes = model.keypoints.len() + 1;
@@ -142,6 +147,8 @@ fn map_errors(out: &PoseOutputs, sample: &RoiSample, model: &ObjectModel) -> Map
             let q = metres([0, 1, 2].map(|a| out.xyz.get(3 * k + a).copied().unwrap_or(0.0)));
             let g = metres(sample.xyz[k]);
             err += (0..3).map(|a| (q[a] - g[a]).powi(2)).sum::<f64>().sqrt();
+            let turned = [-g[0], -g[1], g[2]];
+            err_turned += (0..3).map(|a| (q[a] - turned[a]).powi(2)).sum::<f64>().sqrt();
             predicted.push(q);
             truth.push(g);
             let logits = out.srm.get(classes * k..classes * (k + 1)).unwrap_or_default();
@@ -157,6 +164,7 @@ fn map_errors(out: &PoseOutputs, sample: &RoiSample, model: &ObjectModel) -> Map
     MapErrors {
         mask_iou: if union > 0 { inter as f64 / union as f64 } else { 1.0 },
         xyz_error_m: if on > 0 { err / on as f64 } else { 0.0 },
+        xyz_error_half_turn_m: if on > 0 { err.min(err_turned) / on as f64 } else { 0.0 },
         xyz_spread_ratio: ratio(&predicted),
         srm_accuracy: if on > 0 { regions_right as f64 / on as f64 } else { 0.0 },
         srm_spread_ratio: ratio(&region_points),
@@ -291,6 +299,7 @@ fn evaluate_one(
             correspondences: 0,
             mask_iou: 0.0,
             xyz_error_m: 0.0,
+            xyz_error_half_turn_m: 0.0,
             xyz_spread_ratio: 0.0,
             srm_accuracy: 0.0,
             srm_spread_ratio: 0.0,
@@ -331,6 +340,7 @@ fn evaluate_one(
         correspondences: points.len(),
         mask_iou: maps.mask_iou,
         xyz_error_m: maps.xyz_error_m,
+        xyz_error_half_turn_m: maps.xyz_error_half_turn_m,
         xyz_spread_ratio: maps.xyz_spread_ratio,
         srm_accuracy: maps.srm_accuracy,
         srm_spread_ratio: maps.srm_spread_ratio,
@@ -346,7 +356,7 @@ fn evaluate_one(
 /// error over the true depth (a bias), and (for an object without
 /// a symmetry axis) the recall up to a half turn about body `z`, the
 /// rotation errors' median, 90th percentile and the fractions over 5°,
-/// 15°, 45° and 135° (flips).
+/// 15°, 45° and 135° (flips), and their median up to that half turn.
 fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult) -> Option<RigidPose>) -> Value {
     let mut per_object = Vec::new();
     let (mut correct, mut total) = (0.0, 0usize);
@@ -384,11 +394,7 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             let nearer: Vec<(RigidPose, RigidPose)> = poses
                 .iter()
                 .map(|&(e, t)| {
-                    let mut turned = e;
-                    for row in &mut turned.rotation {
-                        row[0] = -row[0];
-                        row[1] = -row[1];
-                    }
+                    let turned = half_turned(&e);
                     match (add::add(&model.points, &e, &t), add::add(&model.points, &turned, &t)) {
                         (Some(a), Some(b)) if b < a => (turned, t),
                         _ => (e, t),
@@ -403,9 +409,16 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
             let mut deg: Vec<f64> = poses.iter().map(|(e, t)| rotation_error_deg(e, t)).collect();
             deg.sort_by(f64::total_cmp);
             let over = |limit: f64| deg.iter().filter(|&&d| d > limit).count() as f64 / deg.len() as f64;
+            // Each the nearer of the estimate and the estimate turned by π.
+            let mut mod_half: Vec<f64> = poses
+                .iter()
+                .map(|(e, t)| rotation_error_deg(e, t).min(rotation_error_deg(&half_turned(e), t)))
+                .collect();
+            mod_half.sort_by(f64::total_cmp);
             json!({
                 "median": quantile(&deg, 0.5), "p90": quantile(&deg, 0.9),
                 "over_5": over(5.0), "over_15": over(15.0), "over_45": over(45.0), "over_135": over(135.0),
+                "median_up_to_half_turn": quantile(&mod_half, 0.5),
             })
         });
         // A translation error per pose (mm), sorted; its mean and median.
@@ -449,6 +462,17 @@ fn scores(set: &GtSet, results: &[InstanceResult], pick: impl Fn(&InstanceResult
         }));
     }
     json!({ "recall": if total > 0 { correct / total as f64 } else { 0.0 }, "instances": total, "per_object": per_object })
+}
+
+/// `pose` turned half a turn about its body `z` axis (`R·Rz(π)`: the
+/// rotation's first two columns negated).
+fn half_turned(pose: &RigidPose) -> RigidPose {
+    let mut turned = *pose;
+    for row in &mut turned.rotation {
+        row[0] = -row[0];
+        row[1] = -row[1];
+    }
+    turned
 }
 
 /// The angle between an estimate's rotation and the truth's, degrees.
@@ -585,8 +609,8 @@ fn mean_of(results: &[&InstanceResult], f: fn(&InstanceResult) -> f64) -> f64 {
     results.iter().map(|r| f(r)).sum::<f64>() / results.len().max(1) as f64
 }
 
-/// Per object, the mean mask IoU, XYZ error and XYZ spread ratio of the
-/// instances cropped.
+/// Per object, the mean mask IoU, XYZ error (as is and up to a half
+/// turn), XYZ spread ratio and SRM figures of the instances cropped.
 fn maps_per_object(set: &GtSet, detected: &[&InstanceResult]) -> Value {
     let objects = set.objects.iter().enumerate().filter_map(|(k, model)| {
         let mine = of_object(set, detected.iter().copied(), k);
@@ -598,6 +622,7 @@ fn maps_per_object(set: &GtSet, detected: &[&InstanceResult]) -> Value {
                 "instances": n,
                 "mean_mask_iou": mean(|r| r.mask_iou),
                 "mean_xyz_error_mm": mean(|r| 1000.0 * r.xyz_error_m),
+                "mean_xyz_error_half_turn_mm": mean(|r| 1000.0 * r.xyz_error_half_turn_m),
                 "mean_xyz_spread_ratio": mean(|r| r.xyz_spread_ratio),
                 "mean_srm_accuracy": mean(|r| r.srm_accuracy),
                 "mean_srm_spread_ratio": mean(|r| r.srm_spread_ratio),
@@ -857,10 +882,11 @@ mod tests {
         }
     }
 
-    /// The network's rotation turned half a turn about the body `z` axis
-    /// (the allocentric matrix's first two columns negated): wrong by ADD
-    /// on every object without a symmetry axis, right up to the half turn;
-    /// the perfect pose is right both ways.
+    /// The network's rotation and XYZ map turned half a turn about the body
+    /// `z` axis (the allocentric matrix's first two columns negated, and
+    /// each cell's `x` and `y`): wrong by ADD on every object without a
+    /// symmetry axis, right up to the half turn, and so is the map; the
+    /// perfect pose is right both ways.
     #[test]
     fn a_half_turn_about_body_z_is_right_up_to_the_half_turn() {
         let (set, _) = rendered_set();
@@ -869,6 +895,11 @@ mod tests {
             for row in 0..3 {
                 o.rt[3 * row] = -o.rt[3 * row];
                 o.rt[3 * row + 1] = -o.rt[3 * row + 1];
+            }
+            for (k, v) in o.xyz.iter_mut().enumerate() {
+                if k % 3 < 2 {
+                    *v = -*v;
+                }
             }
         })
         .unwrap();
@@ -884,8 +915,15 @@ mod tests {
             assert_eq!(t["recall"].as_f64(), Some(0.0), "{t}");
             assert_eq!(t["half_turn_recall"].as_f64(), Some(1.0), "{t}");
             assert_eq!(p["half_turn_recall"].as_f64(), Some(1.0), "{p}");
+            let rotation = &t["rotation_error_deg"];
+            assert!((rotation["median"].as_f64().unwrap() - 180.0).abs() < 0.1, "{t}");
+            assert!(rotation["median_up_to_half_turn"].as_f64().unwrap() < 0.1, "{t}");
         }
         assert!(asymmetric >= 1, "{turned:#}");
+        for o in turned["maps_per_object"].as_array().unwrap() {
+            assert!(o["mean_xyz_error_mm"].as_f64().unwrap() > 10.0, "{o}");
+            assert!(o["mean_xyz_error_half_turn_mm"].as_f64().unwrap() < 1e-3, "{o}");
+        }
     }
 
     /// [`instances_csv`] on `results`: a row per result under its header,
