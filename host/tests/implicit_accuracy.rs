@@ -129,6 +129,35 @@ fn a_checkpoint_loaded_as_another_model_names_its_own() {
     }
 }
 
+/// `train --objects` or `--half-turn` naming an object the folder does not
+/// hold: an error that names it and the folder's objects, before any
+/// training, and no checkpoint written.
+#[test]
+fn training_on_an_unknown_object_names_the_folders_objects() {
+    let (set, _) = render();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("implicit-accuracy-render");
+    let out_dir = tempfile::Builder::new().prefix("orbpose-train-objects-").tempdir().unwrap();
+    let out = out_dir.path().join("pose.safetensors");
+    let fusion = weights("checkpoints/vipe-fusion.safetensors");
+    let known = set.objects.first().expect("an object").name.clone();
+    for flag in ["--objects", "--half-turn"] {
+        let run = Command::new(env!("CARGO_BIN_EXE_orbpose"))
+            .args(["train", "--stage", "implicit-pose", "--epochs", "1", "--data", dir.to_str().unwrap()])
+            .args(["--fusion", fusion.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .args([flag, &format!("{known},debris-42")])
+            .output()
+            .expect("run orbpose train");
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "{flag}: {stderr}");
+        assert!(stderr.contains(&format!("{flag}: no object `debris-42` in the folder")), "{flag}: {stderr}");
+        for o in &set.objects {
+            assert!(stderr.contains(&o.name), "{flag}: {} not named: {stderr}", o.name);
+        }
+        assert!(!stderr.contains("epoch"), "{flag}: it trained: {stderr}");
+        assert!(std::fs::read_dir(out_dir.path()).unwrap().next().is_none(), "{flag}: it wrote a file");
+    }
+}
+
 #[test]
 fn int8_tracks_its_float_checkpoint() {
     let (set, images) = render();

@@ -357,14 +357,15 @@ fn run_implicit(a: &TrainArgs) -> Result<(), String> {
     let arch = inspect::arch_by_name(name).ok_or_else(|| format!("unknown model `{name}`"))?;
     let set = gt_folder(a)?;
     let dir = &a.data[0];
-    let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
-    let opts = options(a, name, 1e-3)?;
+    // The options first, so that a bad one is told before the fusion runs.
     let cfg = implicit_train::PoseTrainConfig {
         weights: loss_weights(&a.loss_weights)?,
         objects: object_mask(&set, &a.objects, "--objects")?.unwrap_or(u64::MAX),
         half_turn: object_mask(&set, &a.half_turn, "--half-turn")?.unwrap_or(0),
         ..implicit_train::PoseTrainConfig::DEFAULT
     };
+    let opts = options(a, name, 1e-3)?;
+    let images = crate::commands::implicit::inputs(&set, &a.pose_input)?;
     eprintln!(
         "{name}: {} instances ({} trainable) in {} pairs from {}",
         set.instances.len(),
