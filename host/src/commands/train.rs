@@ -69,6 +69,12 @@ pub struct TrainArgs {
     /// object that looks nearly the same turned). Names as `--objects`.
     #[arg(long, value_delimiter = ',')]
     pub half_turn: Vec<String>,
+    /// Implicit-pose stage: the crops' zoom-in jitter `SHIFT,SCALE`, each
+    /// in [0, 1): the centre moved by up to SHIFT of the box's size, the
+    /// crop scaled by up to 1 ± SCALE (GDR-Net's 0.25,0.25; 0,0 crops every
+    /// instance the same way each epoch, as evaluation does).
+    #[arg(long, default_value = "0.25,0.25")]
+    pub jitter: String,
     /// Also keep every epoch's checkpoint as `<out stem>.eNN.safetensors`
     /// (for `orbpose average`).
     #[arg(long)]
@@ -226,17 +232,26 @@ fn write_sidecar(
 
 /// `--loss-weights` as the pose network's weights (λ1, the detector's box
 /// loss, stays the paper's).
-fn loss_weights(text: &str) -> Result<crate::implicit::train::LossWeights, String> {
+/// The `N` comma-separated numbers of option `flag`, each finite and in
+/// `[0, below)`.
+fn numbers<const N: usize>(text: &str, flag: &str, below: f64) -> Result<[f64; N], String> {
     let v: Vec<f64> = text
         .split(',')
-        .map(|t| t.trim().parse::<f64>().map_err(|e| format!("--loss-weights `{t}`: {e}")))
+        .map(|t| t.trim().parse::<f64>().map_err(|e| format!("{flag} `{t}`: {e}")))
         .collect::<Result<_, _>>()?;
-    let [segmentation, implicit, keypoints, pose] = v[..] else {
-        return Err(format!("--loss-weights needs four values, got {}", v.len()));
-    };
-    if v.iter().any(|w| !w.is_finite() || *w < 0.0) {
-        return Err("--loss-weights must be finite and non-negative".into());
+    let v: [f64; N] = v.try_into().map_err(|v: Vec<f64>| format!("{flag} needs {N} values, got {}", v.len()))?;
+    if v.iter().any(|w| !w.is_finite() || *w < 0.0 || *w >= below) {
+        return Err(if below.is_finite() {
+            format!("{flag} values must be in [0, {below})")
+        } else {
+            format!("{flag} must be finite and non-negative")
+        });
     }
+    Ok(v)
+}
+
+fn loss_weights(text: &str) -> Result<crate::implicit::train::LossWeights, String> {
+    let [segmentation, implicit, keypoints, pose] = numbers(text, "--loss-weights", f64::INFINITY)?;
     Ok(crate::implicit::train::LossWeights {
         segmentation,
         implicit,
@@ -358,10 +373,13 @@ fn run_implicit(a: &TrainArgs) -> Result<(), String> {
     let set = gt_folder(a)?;
     let dir = &a.data[0];
     // The options first, so that a bad one is told before the fusion runs.
+    let [shift, scale_jitter] = numbers(&a.jitter, "--jitter", 1.0)?;
     let cfg = implicit_train::PoseTrainConfig {
         weights: loss_weights(&a.loss_weights)?,
         objects: object_mask(&set, &a.objects, "--objects")?.unwrap_or(u64::MAX),
         half_turn: object_mask(&set, &a.half_turn, "--half-turn")?.unwrap_or(0),
+        shift: shift as f32,
+        scale_jitter: scale_jitter as f32,
         ..implicit_train::PoseTrainConfig::DEFAULT
     };
     let opts = options(a, name, 1e-3)?;
@@ -376,4 +394,22 @@ fn run_implicit(a: &TrainArgs) -> Result<(), String> {
     let report = implicit_train::train_pose(arch, &set, &images, &opts, &cfg)?.1;
     print_report(name, &report, a);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_parse_or_say_what_is_wrong() {
+        assert_eq!(numbers::<2>("0.25, 0", "--jitter", 1.0), Ok([0.25, 0.0]));
+        assert_eq!(numbers::<2>("0.25", "--jitter", 1.0), Err("--jitter needs 2 values, got 1".into()));
+        assert_eq!(numbers::<2>("0.5,1", "--jitter", 1.0), Err("--jitter values must be in [0, 1)".into()));
+        assert_eq!(numbers::<2>("-0.1,0", "--jitter", 1.0), Err("--jitter values must be in [0, 1)".into()));
+        assert!(numbers::<2>("0.1,x", "--jitter", 1.0).unwrap_err().starts_with("--jitter `x`: "));
+        let w = loss_weights("1,1,0.05,2").unwrap();
+        assert_eq!([w.segmentation, w.implicit, w.keypoints, w.pose], [1.0, 1.0, 0.05, 2.0]);
+        assert_eq!(loss_weights("1,nan,0,0").map(|_| ()), Err("--loss-weights must be finite and non-negative".into()));
+        assert_eq!(loss_weights("1,1,1").map(|_| ()), Err("--loss-weights needs 4 values, got 3".into()));
+    }
 }
