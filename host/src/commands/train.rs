@@ -230,8 +230,6 @@ fn write_sidecar(
     std::fs::write(&path, format!("{sidecar:#}\n")).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
-/// `--loss-weights` as the pose network's weights (λ1, the detector's box
-/// loss, stays the paper's).
 /// The `N` comma-separated numbers of option `flag`, each finite and in
 /// `[0, below)`.
 fn numbers<const N: usize>(text: &str, flag: &str, below: f64) -> Result<[f64; N], String> {
@@ -250,6 +248,8 @@ fn numbers<const N: usize>(text: &str, flag: &str, below: f64) -> Result<[f64; N
     Ok(v)
 }
 
+/// `--loss-weights` as the pose network's weights (λ1, the detector's box
+/// loss, stays the paper's).
 fn loss_weights(text: &str) -> Result<crate::implicit::train::LossWeights, String> {
     let [segmentation, implicit, keypoints, pose] = numbers(text, "--loss-weights", f64::INFINITY)?;
     Ok(crate::implicit::train::LossWeights {
